@@ -1,0 +1,1 @@
+"""Riemannian Flow Matching Policies for LeRobot."""
