@@ -58,6 +58,11 @@ class LasaDemonstrations:
     goal: np.ndarray
 
     @property
+    def task(self) -> str:
+        """The task string of the dataset and the environment, e.g. "Draw the LASA Sshape on the sphere"."""
+        return f"Draw the LASA {self.shape} on the {'plane' if self.manifold == 'euclidean' else 'sphere'}"
+
+    @property
     def n_demos(self) -> int:
         return self.positions.shape[0]
 

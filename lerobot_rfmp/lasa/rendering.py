@@ -1,0 +1,138 @@
+"""Fast numpy/PIL pictures of LASA trajectories: the 48x48 policy observation and the scene for `env.render()`.
+
+Both use one fixed camera per dataset, computed from its demonstrations only, so the dataset and the environment
+give the identical picture for the same path:
+
+- R^2: the square that holds the demonstrations' bounding box (centred, plus a margin), x to the right, y up.
+- S^2: an orthographic view of the unit sphere from the direction of the demonstrations' centroid, so the data lies
+  on the visible hemisphere; the screen's "up" is the plane's y axis tilted into the view. Parts of a path on the
+  far hemisphere are hidden.
+
+Lines are drawn at a multiple of the output size and box-filtered down, which antialiases them.
+"""
+
+import functools
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+OBSERVATION_SIZE = 48
+SCENE_SIZE = 384
+
+_MARGIN = 0.08  # empty border around the demonstrations, as a fraction of their half-extent
+_SPHERE_FILL = 0.94  # radius of the sphere's disc, as a fraction of half the picture
+_LIGHT = np.array([-0.4, 0.5, 0.77]) / np.linalg.norm([-0.4, 0.5, 0.77])  # from the upper left, in view coordinates
+
+# Observation: 4x supersampling, a 2 px black line on white (plane) or on a grey shaded sphere.
+_OBS_SUPERSAMPLING = 4
+_OBS_LINE_WIDTH = 2
+_INK = 0
+_PAPER = 255
+
+# Scene: 2x supersampling, RGB.
+_SCENE_SUPERSAMPLING = 2
+_DEMO_COLOUR = (150, 150, 150)
+_ROLLOUT_COLOUR = (31, 119, 180)
+_CURRENT_COLOUR = (214, 39, 40)
+_GOAL_COLOUR = (40, 40, 40)
+
+
+def _screen_coordinates(points: np.ndarray, manifold: str, demos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normalized screen coordinates (n, 2) in [-1, 1] (y up) of points (n, D), and whether each one is visible."""
+    if manifold == "euclidean":
+        low, high = demos.reshape(-1, 2).min(axis=0), demos.reshape(-1, 2).max(axis=0)
+        half_extent = (high - low).max() / 2 * (1 + _MARGIN)
+        return (points - (low + high) / 2) / half_extent, np.ones(len(points), dtype=bool)
+    if manifold == "sphere":
+        forward = demos.reshape(-1, 3).mean(axis=0)
+        forward /= np.linalg.norm(forward)
+        # The demonstrations are centred near the north pole, so the plane's y axis is never parallel to the view.
+        up = np.array([0.0, 1.0, 0.0]) - forward[1] * forward
+        up /= np.linalg.norm(up)
+        right = np.cross(up, forward)
+        return _SPHERE_FILL * points @ np.stack([right, up], axis=1), points @ forward > 0
+    raise ValueError(f"Unknown manifold {manifold!r}. Valid names: euclidean, sphere.")
+
+
+def _pixels(points: np.ndarray, manifold: str, demos: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates (n, 2) of points (n, D) in a (size, size) picture, and whether each one is visible."""
+    screen, visible = _screen_coordinates(points, manifold, demos)
+    return np.stack([(screen[:, 0] + 1) / 2 * size, (1 - screen[:, 1]) / 2 * size], axis=1), visible
+
+
+def _visible_polylines(points: np.ndarray, manifold: str, demos: np.ndarray, size: int) -> list[list[float]]:
+    """The runs of two or more consecutive visible points of a path, as flat pixel lists for `ImageDraw.line`."""
+    pixels, visible = _pixels(points, manifold, demos, size)
+    breaks = np.flatnonzero(np.diff(visible.astype(np.int8))) + 1
+    runs = zip(np.split(pixels, breaks), np.split(visible, breaks))
+    return [run.ravel().tolist() for run, shown in runs if len(run) > 1 and shown[0]]
+
+
+@functools.lru_cache(maxsize=4)
+def _sphere_shading(size: int) -> np.ndarray:
+    """A (size, size) uint8 Lambert-shaded grey sphere on white, lit from the upper left. Read-only."""
+    centres = (np.arange(size) + 0.5) / size * 2 - 1
+    x, y = np.meshgrid(centres / _SPHERE_FILL, -centres / _SPHERE_FILL)
+    squared_radius = x**2 + y**2
+    inside = squared_radius < 1
+    normal_z = np.sqrt(np.clip(1 - squared_radius, 0, None))
+    lambert = np.clip(x * _LIGHT[0] + y * _LIGHT[1] + normal_z * _LIGHT[2], 0, None)
+    shading = np.where(inside, 110 + 120 * lambert, _PAPER).astype(np.uint8)
+    shading.flags.writeable = False
+    return shading
+
+
+def _canvas(manifold: str, size: int, mode: str) -> Image.Image:
+    if manifold == "sphere":
+        return Image.fromarray(_sphere_shading(size)).convert(mode)
+    return Image.new(mode, (size, size), _PAPER if mode == "L" else (_PAPER,) * 3)
+
+
+def render_observation_image(path: np.ndarray, manifold: str, demos: np.ndarray) -> np.ndarray:
+    """The policy's picture of the drawing so far: a 48x48 grayscale image as (48, 48, 3) uint8, channels equal.
+
+    Args:
+        path: (k, D) positions visited so far, the current one included. With fewer than two points nothing is drawn
+            yet: the picture is blank on R^2 and an empty shaded sphere on S^2.
+        manifold: "euclidean" (D = 2) or "sphere" (D = 3).
+        demos: (n_demos, T, D) demonstrations of the dataset; they fix the camera and are not drawn.
+    """
+    size = OBSERVATION_SIZE * _OBS_SUPERSAMPLING
+    canvas = _canvas(manifold, size, "L")
+    draw = ImageDraw.Draw(canvas)
+    for line in _visible_polylines(np.asarray(path, dtype=np.float64), manifold, demos, size):
+        draw.line(line, fill=_INK, width=_OBS_LINE_WIDTH * _OBS_SUPERSAMPLING)
+    gray = np.asarray(canvas.resize((OBSERVATION_SIZE, OBSERVATION_SIZE), Image.Resampling.BOX))
+    return np.repeat(gray[:, :, None], 3, axis=2)
+
+
+def render_scene(
+    path: np.ndarray, manifold: str, demos: np.ndarray, goal: np.ndarray, size: int = SCENE_SIZE
+) -> np.ndarray:
+    """A (size, size, 3) uint8 picture for videos: the demonstrations in thin grey, the path so far as a blue line,
+    its current (last) point as a red dot and the goal as a dark ring, in the same camera as the observation.
+
+    Args:
+        path: (k, D) positions visited so far, k >= 1.
+        manifold: "euclidean" (D = 2) or "sphere" (D = 3).
+        demos: (n_demos, T, D) demonstrations of the dataset.
+        goal: (D,) shared end point of the demonstrations.
+        size: Side of the picture in pixels.
+    """
+    scale = _SCENE_SUPERSAMPLING
+    canvas = _canvas(manifold, size * scale, "RGB")
+    draw = ImageDraw.Draw(canvas)
+    for demo in demos:
+        for line in _visible_polylines(demo, manifold, demos, size * scale):
+            draw.line(line, fill=_DEMO_COLOUR, width=scale)
+    path = np.asarray(path, dtype=np.float64)
+    for line in _visible_polylines(path, manifold, demos, size * scale):
+        draw.line(line, fill=_ROLLOUT_COLOUR, width=3 * scale, joint="curve")
+    radius = 5 * scale
+    markers = np.stack([goal, path[-1]])
+    for (x, y), visible, fill, outline in zip(
+        *_pixels(markers, manifold, demos, size * scale), (None, _CURRENT_COLOUR), (_GOAL_COLOUR, None)
+    ):
+        if visible:
+            draw.ellipse((x - radius, y - radius, x + radius, y + radius), fill=fill, outline=outline, width=scale)
+    return np.asarray(canvas.resize((size, size), Image.Resampling.BOX))

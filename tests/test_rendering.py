@@ -1,0 +1,73 @@
+"""The observation image and the scene renderer."""
+
+import numpy as np
+import pytest
+
+from lerobot_rfmp.lasa import MANIFOLDS, load_demonstrations, render_observation_image, render_scene
+
+
+@pytest.fixture(params=MANIFOLDS)
+def sshape(request):
+    return load_demonstrations("Sshape", request.param)
+
+
+def test_observation_shape_and_equal_channels(sshape):
+    image = render_observation_image(sshape.positions[0, :100], sshape.manifold, sshape.positions)
+    assert image.shape == (48, 48, 3)
+    assert image.dtype == np.uint8
+    np.testing.assert_array_equal(image[..., 0], image[..., 1])
+    np.testing.assert_array_equal(image[..., 0], image[..., 2])
+
+
+def test_start_is_blank_and_the_background_is_not_modified(sshape):
+    demos = sshape.positions
+    empty = render_observation_image(demos[0, :0], sshape.manifold, demos)
+    np.testing.assert_array_equal(render_observation_image(demos[0, :1], sshape.manifold, demos), empty)
+    render_observation_image(demos[0], sshape.manifold, demos)
+    np.testing.assert_array_equal(render_observation_image(demos[0, :1], sshape.manifold, demos), empty)
+    if sshape.manifold == "euclidean":
+        assert np.all(empty == 255)
+    else:
+        # A shaded grey disc on white: the centre is grey, the corners white.
+        assert 100 < empty[24, 24, 0] < 250
+        assert np.all(empty[0, 0] == 255)
+
+
+def test_path_pixels_are_drawn(sshape):
+    demos = sshape.positions
+    empty = render_observation_image(demos[0, :1], sshape.manifold, demos)
+    short = render_observation_image(demos[0, :50], sshape.manifold, demos)
+    full = render_observation_image(demos[0], sshape.manifold, demos)
+    inked_short, inked_full = (np.sum(image[..., 0] < empty[..., 0] - 64) for image in (short, full))
+    assert 10 < inked_short < inked_full
+    assert full.min() < 40  # high contrast: the line is nearly black
+
+
+def test_the_same_path_gives_the_same_picture(sshape):
+    demos = sshape.positions
+    path = np.array(demos[3, :120], dtype=np.float32)  # float32, as the environment stores it
+    np.testing.assert_array_equal(
+        render_observation_image(path, sshape.manifold, demos),
+        render_observation_image(demos[3, :120], sshape.manifold, demos),
+    )
+
+
+def test_far_side_of_the_sphere_is_hidden():
+    sshape = load_demonstrations("Sshape", "sphere")
+    demos = sshape.positions
+    empty = render_observation_image(demos[0, :0], "sphere", demos)
+    np.testing.assert_array_equal(render_observation_image(-demos[0], "sphere", demos), empty)
+
+
+@pytest.mark.parametrize("size", [256, 384])
+def test_scene(sshape, size):
+    scene = render_scene(sshape.positions[0, :80], sshape.manifold, sshape.positions, sshape.goal, size=size)
+    assert scene.shape == (size, size, 3)
+    assert scene.dtype == np.uint8
+    # The rollout is coloured: some pixels are far from grey.
+    assert np.any(scene[..., 2].astype(int) - scene[..., 0] > 80)
+
+
+def test_unknown_manifold():
+    with pytest.raises(ValueError, match="Unknown manifold"):
+        render_observation_image(np.zeros((2, 2)), "torus", np.zeros((1, 2, 2)))
