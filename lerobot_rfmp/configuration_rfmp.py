@@ -1,0 +1,193 @@
+"""Configuration of the Riemannian Flow Matching Policy (Braun et al., IROS 2024)."""
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.optim import AdamConfig
+
+from .geometry.manifolds import factor_slices, parse_manifold_spec
+from .geometry.ode_solvers import FIXED_STEP_SOLVERS, ODE_SOLVERS
+
+
+@PreTrainedConfig.register_subclass("rfmp")
+@dataclass
+class RFMPConfig(PreTrainedConfig):
+    """Configuration class for RFMPPolicy.
+
+    RFMP learns a vector field on the manifold of action chunks by conditional flow matching along geodesics,
+    conditioned on the observation vector o = [o_ref, o_ctx, gap]: the latest observation, a context observation
+    drawn uniformly from the last `context_window` ones, and their distance in steps. At inference it integrates the
+    field from a base sample (t = 0) to an action chunk (t = 1) and executes the first `n_action_steps` actions.
+
+    Notes on the inputs and outputs:
+        - "observation.state" and "action" are required and live on `manifold`.
+        - Euclidean features are min-max normalized to [-1, 1]; sphere features are not normalized, since scaling
+          each dimension would take them off the sphere.
+
+    Args:
+        manifold: The manifold of the state and action features: "euclidean", "sphere" (unit vectors of the
+            feature's dimension), or a product such as "euclidean:3,sphere:4,euclidean:1".
+        horizon: Number of actions in a predicted chunk (T_a in the paper).
+        n_action_steps: Number of actions of each chunk executed before replanning (T_e in the paper).
+        context_window: The context observation is drawn from the last `context_window` observations before the
+            reference one (the gap is 1 to `context_window` steps). A window at least as long as the episodes is
+            the paper's "full history".
+        references_per_sample: Consecutive reference frames used from each loaded window. Each one trains on its
+            own action chunk, so one loaded sample yields this many chunks.
+        samples_per_reference: Draws of (flow time, base sample, context frame) per reference frame.
+        hold_final_action: Past the end of an episode, train the chunk to hold the last action (the demonstration
+            has come to rest, so the policy learns to stay at the goal). When False, those padded steps are masked
+            out of the loss.
+        hidden_dim: Width of the MLP vector field.
+        num_layers: Number of linear layers of the MLP vector field.
+        euclidean_base_sigma: Standard deviation of the Gaussian base distribution on Euclidean factors (in
+            normalized units).
+        sphere_base_sigma: Standard deviation of the wrapped Gaussian base distribution at the pole
+            (0, ..., 0, 1) on sphere factors.
+        ode_solver: "euler", "midpoint" or "rk4" (fixed-step, geodesic, any manifold) or "dopri5" (adaptive,
+            torchdyn, Euclidean only).
+        ode_steps: Number of steps of the fixed-step solvers.
+        ode_atol: Absolute tolerance of dopri5.
+        ode_rtol: Relative tolerance of dopri5.
+        manifold_atol: States farther than this from the manifold (in norm) are rejected as bad input.
+        ema_decay: Decay of the exponential moving average of the weights; the averaged weights are the ones used
+            for inference. The decay is warmed up as min(ema_decay, (1 + n) / (10 + n)) over the first updates.
+        optimizer_lr: Adam learning rate.
+        optimizer_betas: Adam betas.
+        optimizer_eps: Adam epsilon.
+        optimizer_weight_decay: Adam weight decay.
+    """
+
+    # Inputs / output structure.
+    n_obs_steps: int = 1
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.MIN_MAX,
+            "ACTION": NormalizationMode.MIN_MAX,
+        }
+    )
+
+    # Geometry.
+    manifold: str = "euclidean"
+
+    # Receding horizon and observation vector.
+    horizon: int = 8
+    n_action_steps: int = 4
+    context_window: int = 50
+
+    # Training signal per loaded sample.
+    references_per_sample: int = 16
+    samples_per_reference: int = 4
+    hold_final_action: bool = True
+
+    # Vector field.
+    hidden_dim: int = 64
+    num_layers: int = 5
+
+    # Base distribution.
+    euclidean_base_sigma: float = 1.0
+    sphere_base_sigma: float = 0.5
+
+    # Inference.
+    ode_solver: str = "euler"
+    ode_steps: int = 10
+    ode_atol: float = 1e-4
+    ode_rtol: float = 1e-4
+    manifold_atol: float = 1e-3
+
+    # Training.
+    ema_decay: float = 0.999
+    optimizer_lr: float = 1e-3
+    optimizer_betas: tuple[float, float] = (0.9, 0.999)
+    optimizer_eps: float = 1e-8
+    optimizer_weight_decay: float = 0.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        factors = parse_manifold_spec(self.manifold)
+        if any(name == "sphere" for name, _ in factors):
+            if len(factors) > 1:
+                raise ValueError(
+                    "Product manifolds with sphere factors need per-factor normalization, which RFMP does not "
+                    f"provide yet. Got manifold='{self.manifold}'."
+                )
+            # Per-dimension scaling takes unit vectors off the sphere.
+            self.normalization_mapping = {
+                **self.normalization_mapping,
+                "STATE": NormalizationMode.IDENTITY,
+                "ACTION": NormalizationMode.IDENTITY,
+            }
+        for name in (
+            "horizon",
+            "n_action_steps",
+            "context_window",
+            "references_per_sample",
+            "samples_per_reference",
+            "hidden_dim",
+            "ode_steps",
+        ):
+            if getattr(self, name) < 1:
+                raise ValueError(f"`{name}` must be a positive integer. Got {getattr(self, name)}.")
+        if self.n_action_steps > self.horizon:
+            raise ValueError(
+                f"`n_action_steps` ({self.n_action_steps}) cannot exceed the prediction `horizon` ({self.horizon}): "
+                "a chunk only holds `horizon` actions."
+            )
+        if self.num_layers < 2:
+            raise ValueError(f"`num_layers` must be at least 2 (input and output layers). Got {self.num_layers}.")
+        if self.ode_solver not in ODE_SOLVERS:
+            raise ValueError(f"`ode_solver` must be one of {ODE_SOLVERS}. Got {self.ode_solver}.")
+        if self.ode_solver == "dopri5" and (len(factors) > 1 or factors[0][0] != "euclidean"):
+            raise ValueError(
+                f"The 'dopri5' solver only integrates on Euclidean spaces; use one of {FIXED_STEP_SOLVERS} on "
+                f"manifold='{self.manifold}'."
+            )
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"`ema_decay` must be in [0, 1). Got {self.ema_decay}.")
+
+    def get_optimizer_preset(self) -> AdamConfig:
+        return AdamConfig(
+            lr=self.optimizer_lr,
+            betas=self.optimizer_betas,
+            eps=self.optimizer_eps,
+            weight_decay=self.optimizer_weight_decay,
+        )
+
+    def get_scheduler_preset(self) -> None:
+        return None
+
+    def validate_features(self) -> None:
+        """Check the dataset's features against the config; raises ValueError naming the offending feature."""
+        if self.robot_state_feature is None:
+            raise ValueError(
+                "RFMP needs the state feature 'observation.state' among the input features. "
+                f"Got {sorted(self.input_features)}."
+            )
+        if self.action_feature is None:
+            raise ValueError(
+                f"RFMP needs the feature 'action' among the output features. Got {sorted(self.output_features)}."
+            )
+        for key, feature in (("observation.state", self.robot_state_feature), ("action", self.action_feature)):
+            if len(feature.shape) != 1:
+                raise ValueError(f"`{key}` must be a vector; got shape {tuple(feature.shape)}.")
+            try:
+                factor_slices(self.manifold, feature.shape[0])
+            except ValueError as error:
+                raise ValueError(
+                    f"`{key}` of dimension {feature.shape[0]} does not fit the manifold: {error}"
+                ) from error
+
+    @property
+    def observation_delta_indices(self) -> list:
+        # Each of the last `references_per_sample` frames is a reference with `context_window` frames behind it.
+        return list(range(1 - self.context_window - self.references_per_sample, 1))
+
+    @property
+    def action_delta_indices(self) -> list:
+        # The chunks of all reference frames of the window.
+        return list(range(1 - self.references_per_sample, self.horizon))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None

@@ -1,0 +1,220 @@
+"""Riemannian Flow Matching Policy (Braun, Jaquier, Rozo, Asfour: IROS 2024).
+
+The policy class is thin (history, action queue, input checks, EMA); `RFMPModel` owns the loss and the sampling.
+"""
+
+import copy
+from collections import deque
+
+import torch
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor, nn
+
+from .configuration_rfmp import RFMPConfig
+from .geometry.base_distributions import ManifoldBaseDistribution
+from .geometry.geodesic_path import GeodesicProbabilityPath
+from .geometry.manifolds import check_point_on_manifold, make_manifold
+from .geometry.ode_solvers import solve_flow
+from .vector_field import MLPVectorField
+
+
+class RFMPPolicy(PreTrainedPolicy):
+    """RFMP: receding-horizon action chunks sampled by integrating a flow-matching vector field on a manifold."""
+
+    config_class = RFMPConfig
+    name = "rfmp"
+
+    def __init__(self, config: RFMPConfig, dataset_stats: dict[str, dict[str, Tensor]] | None = None, **kwargs):
+        """
+        Args:
+            config: Policy configuration class instance.
+            dataset_stats: Unused: normalization is done by the processors. Accepted for LeRobot's factory.
+            **kwargs: Further factory arguments (such as `dataset_meta`), unused.
+        """
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.model = RFMPModel(config)
+        # The averaged weights are saved with the checkpoint and used for every prediction.
+        self.ema_model = copy.deepcopy(self.model).requires_grad_(False)
+        self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
+        self.reset()
+
+    def get_optim_params(self) -> dict:
+        return self.model.parameters()
+
+    def reset(self):
+        """Clear the observation history and the action queue (call at the start of every episode)."""
+        self._history: deque[Tensor] = deque(maxlen=self.config.context_window + 1)
+        self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+
+    @torch.no_grad()
+    def update(self):
+        """Move the EMA weights towards the trained ones; LeRobot calls this after every optimizer step."""
+        n = self.ema_updates.item()
+        decay = min(self.config.ema_decay, (1 + n) / (10 + n))
+        for ema, trained in zip(self.ema_model.parameters(), self.model.parameters(), strict=True):
+            ema.lerp_(trained, 1 - decay)
+        self.ema_updates += 1
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        """Flow-matching loss on a training batch.
+
+        batch: {
+            "observation.state": (B, context_window + references_per_sample, state_dim),
+            "observation.state_is_pad": (B, context_window + references_per_sample),
+            "action": (B, references_per_sample + horizon - 1, action_dim),
+            "action_is_pad": (B, references_per_sample + horizon - 1),
+        }
+        """
+        for key in (OBS_STATE, ACTION):
+            if key not in batch:
+                raise ValueError(f"The batch has no '{key}' feature, which RFMP needs. Got keys {sorted(batch)}.")
+            self._check_on_manifold(key, batch[key])
+        loss = self.model.compute_loss(batch)
+        return loss, {"flow_matching_loss": loss.item()}
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """An action chunk (B, horizon, action_dim) for the latest observation, given the kept history."""
+        self._observe(batch)
+        return self._predict_from_history(noise)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """The next action (B, action_dim); replans every `n_action_steps` calls.
+
+        batch: {"observation.state": (B, state_dim)}, one frame per call, the same environments in every call
+        until `reset()`.
+        """
+        self._observe(batch)
+        if not self._action_queue:
+            chunk = self._predict_from_history(noise)
+            self._action_queue.extend(chunk[:, : self.config.n_action_steps].transpose(0, 1))
+        return self._action_queue.popleft()
+
+    def _observe(self, batch: dict[str, Tensor]) -> None:
+        if OBS_STATE not in batch:
+            raise ValueError(f"The observation has no '{OBS_STATE}' feature, which RFMP needs. Got {sorted(batch)}.")
+        state = batch[OBS_STATE]
+        expected = self.config.robot_state_feature.shape[0]
+        if state.ndim != 2 or state.shape[-1] != expected:
+            raise ValueError(f"'{OBS_STATE}' must have shape (batch, {expected}). Got {tuple(state.shape)}.")
+        self._check_on_manifold(OBS_STATE, state)
+        if self._history and self._history[-1].shape[0] != state.shape[0]:
+            raise ValueError(
+                f"The batch size changed from {self._history[-1].shape[0]} to {state.shape[0]} without reset()."
+            )
+        self._history.append(self.ema_model.encode_observations(batch))
+
+    def _predict_from_history(self, noise: Tensor | None) -> Tensor:
+        history = torch.stack(list(self._history), dim=1)  # (B, n, F)
+        reference = history[:, -1]
+        batch_size, num_previous = history.shape[0], history.shape[1] - 1
+        gap = sample_context_gap(
+            torch.full((batch_size,), num_previous, device=history.device), self.config.context_window
+        )
+        context = history[torch.arange(batch_size, device=history.device), num_previous - gap]
+        return self.ema_model.generate_actions(reference, context, gap, noise=noise)
+
+    def _check_on_manifold(self, key: str, value: Tensor) -> None:
+        ok, reason = check_point_on_manifold(value, self.config.manifold, self.config.manifold_atol)
+        if not ok:
+            raise ValueError(f"'{key}' is not on the manifold '{self.config.manifold}': {reason}.")
+
+
+def sample_context_gap(num_previous: Tensor, context_window: int) -> Tensor:
+    """Gaps tau - c, uniform in {1, ..., min(context_window, num_previous)}; 0 where there is no previous frame.
+
+    num_previous: integer tensor (...,) of the frames available before each reference frame.
+    """
+    limit = num_previous.clamp(max=context_window)
+    u = torch.rand(limit.shape, device=limit.device)
+    return torch.where(limit > 0, (u * limit).long().clamp(max=limit - 1) + 1, torch.zeros_like(limit)).long()
+
+
+class RFMPModel(nn.Module):
+    """The vector field with the flow-matching loss and the ODE sampler."""
+
+    def __init__(self, config: RFMPConfig):
+        super().__init__()
+        self.config = config
+        self.action_dim = config.action_feature.shape[0]
+        self.manifold = make_manifold(config.manifold, self.action_dim)
+        self.path = GeodesicProbabilityPath(self.manifold)
+        self.base_distribution = ManifoldBaseDistribution(
+            config.manifold, self.action_dim, config.euclidean_base_sigma, config.sphere_base_sigma
+        )
+        self.feature_dim = config.robot_state_feature.shape[0]
+        self.vector_field = MLPVectorField(
+            state_dim=config.horizon * self.action_dim,
+            condition_dim=2 * self.feature_dim + 1,
+            hidden_dim=config.hidden_dim,
+            num_layers=config.num_layers,
+        )
+
+    def encode_observations(self, batch: dict[str, Tensor]) -> Tensor:
+        """Observation features (..., F) of each frame: the (normalized) state."""
+        return batch[OBS_STATE]
+
+    def velocity(self, x: Tensor, t: Tensor, reference: Tensor, context: Tensor, gap: Tensor) -> Tensor:
+        """The field at chunks x (N, horizon, D) and times t (N,), projected onto the tangent space at x."""
+        condition = torch.cat([reference, context, (gap.float() / self.config.context_window).unsqueeze(-1)], dim=-1)
+        raw = self.vector_field(x.flatten(1), t.unsqueeze(-1), condition).view_as(x)
+        return self.manifold.proju(x, raw)
+
+    def compute_loss(self, batch: dict[str, Tensor]) -> Tensor:
+        """Riemannian CFM loss, averaged over the valid (reference, draw, chunk step) entries."""
+        cfg = self.config
+        features = self.encode_observations(batch)  # (B, W + R, F)
+        obs_pad = batch[f"{OBS_STATE}_is_pad"]
+        actions, action_pad = batch[ACTION], batch[f"{ACTION}_is_pad"]
+        batch_size, num_refs, num_draws = features.shape[0], cfg.references_per_sample, cfg.samples_per_reference
+        device = features.device
+
+        # Reference j sits at window position W + j; padding only precedes the episode start.
+        positions = cfg.context_window + torch.arange(num_refs, device=device)
+        first_valid = obs_pad.sum(dim=1, keepdim=True)  # (B, 1)
+        ref_valid = ~obs_pad[:, positions]  # (B, R)
+        num_previous = (positions.unsqueeze(0) - first_valid).clamp(min=0)  # (B, R)
+        gap = sample_context_gap(num_previous.unsqueeze(-1).expand(-1, -1, num_draws), cfg.context_window)
+        batch_index = torch.arange(batch_size, device=device).view(-1, 1, 1)
+        context = features[batch_index, positions.view(1, -1, 1) - gap]  # (B, R, K, F)
+        reference = features[:, positions].unsqueeze(2).expand_as(context)
+
+        # The chunk of reference j is actions[j : j + horizon].
+        x1 = actions.unfold(1, cfg.horizon, 1).transpose(-1, -2)  # (B, R, T_a, D)
+        step_valid = ref_valid.unsqueeze(-1).expand(-1, -1, cfg.horizon)
+        if not cfg.hold_final_action:
+            step_valid = step_valid & ~action_pad.unfold(1, cfg.horizon, 1)
+        x1 = x1.unsqueeze(2).expand(-1, -1, num_draws, -1, -1).reshape(-1, cfg.horizon, self.action_dim)
+        mask = step_valid.unsqueeze(2).expand(-1, -1, num_draws, -1).reshape(-1, cfg.horizon)
+
+        num_samples = x1.shape[0]
+        # One base draw per chunk, copied into every slot (paper, Sec. III-A).
+        x0 = self.base_distribution.sample((num_samples, 1), device=device, dtype=x1.dtype).expand_as(x1)
+        t = torch.rand(num_samples, device=device, dtype=x1.dtype)
+        xt, ut = self.path.sample_location_and_conditional_flow(x0, x1, t.view(-1, 1))
+        vt = self.velocity(
+            xt, t, reference.reshape(num_samples, -1), context.reshape(num_samples, -1), gap.reshape(num_samples)
+        )
+        squared_error = ((vt - ut) ** 2).sum(dim=-1)  # metric norm: the embedding's inner product
+        return (squared_error * mask).sum() / mask.sum().clamp(min=1)
+
+    def generate_actions(self, reference: Tensor, context: Tensor, gap: Tensor, noise: Tensor | None = None) -> Tensor:
+        """Integrate the field from a base sample to an action chunk (B, horizon, action_dim).
+
+        noise: an optional base sample (B, action_dim) on the manifold, copied into every slot of the chunk.
+        """
+        cfg = self.config
+        batch_size = reference.shape[0]
+        if noise is None:
+            noise = self.base_distribution.sample((batch_size,), device=reference.device, dtype=reference.dtype)
+        x0 = noise.unsqueeze(1).expand(-1, cfg.horizon, -1).contiguous()
+
+        def field(t: Tensor, x: Tensor) -> Tensor:
+            return self.velocity(x, t.expand(batch_size), reference, context, gap)
+
+        chunk = solve_flow(field, x0, self.manifold, cfg.ode_solver, cfg.ode_steps, cfg.ode_atol, cfg.ode_rtol)
+        return self.manifold.projx(chunk)

@@ -1,0 +1,54 @@
+"""The MLP vector field v_theta(x_t, t | o) of RFMP."""
+
+import torch
+from torch import nn
+
+
+class LearnableSwish(nn.Module):
+    """Swish x * sigmoid(beta * x) with a learnable slope beta per unit (Ramachandran et al., 2017)."""
+
+    def __init__(self, num_features: int):
+        super().__init__()
+        self.beta = nn.Parameter(torch.ones(num_features))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x * torch.sigmoid(self.beta * x)
+
+
+class TimeConditionedLinear(nn.Module):
+    """A linear layer whose bias moves linearly with the flow time t, so every layer sees t."""
+
+    def __init__(self, in_features: int, out_features: int):
+        super().__init__()
+        self.linear = nn.Linear(in_features, out_features)
+        self.time_bias = nn.Linear(1, out_features, bias=False)
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        return self.linear(x) + self.time_bias(t)
+
+
+class MLPVectorField(nn.Module):
+    """An MLP from (x_t, t, o) to an ambient velocity of the same shape as x_t.
+
+    The caller projects the output onto the tangent space at x_t.
+
+    Args:
+        state_dim: Flattened size of x_t (horizon * action_dim).
+        condition_dim: Size of the observation vector o.
+        hidden_dim: Width of the hidden layers.
+        num_layers: Number of linear layers (at least 2).
+    """
+
+    def __init__(self, state_dim: int, condition_dim: int, hidden_dim: int, num_layers: int):
+        super().__init__()
+        widths = [state_dim + condition_dim + 1] + [hidden_dim] * (num_layers - 1)
+        self.layers = nn.ModuleList(TimeConditionedLinear(i, o) for i, o in zip(widths[:-1], widths[1:], strict=True))
+        self.activations = nn.ModuleList(LearnableSwish(hidden_dim) for _ in range(num_layers - 1))
+        self.output = nn.Linear(hidden_dim, state_dim)
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, condition: torch.Tensor) -> torch.Tensor:
+        """x: (N, state_dim), t: (N, 1), condition: (N, condition_dim) -> (N, state_dim)."""
+        h = torch.cat([x, t, condition], dim=-1)
+        for layer, activation in zip(self.layers, self.activations, strict=True):
+            h = activation(layer(h, t))
+        return self.output(h)
