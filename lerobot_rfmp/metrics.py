@@ -11,9 +11,6 @@ def dtw_distance(a: np.ndarray, b: np.ndarray) -> float:
     Euclidean distance (the convention of `dtaidistance`). It is not divided by the length of the path, so it grows
     with the number of points: compare trajectories sampled alike.
     """
-    # The C implementation is about 1000x faster than dtaidistance's pure Python default.
-    return float(
-        dtw_ndim.distance(
-            np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64), use_c=True
-        )
-    )
+    # The C implementation is about 1000x faster than the pure Python default; it needs writable float64 copies.
+    a, b = np.array(a, dtype=np.float64, order="C"), np.array(b, dtype=np.float64, order="C")
+    return float(dtw_ndim.distance(a, b, use_c=True))

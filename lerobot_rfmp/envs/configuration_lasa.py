@@ -1,0 +1,88 @@
+"""LeRobot configuration of the LASA environment (`--env.type=lasa`)."""
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
+
+from lerobot_rfmp.envs.lasa_env import DEFAULT_EPISODE_LENGTH, LASA_GYM_ID, OBS_TYPES, STARTS
+from lerobot_rfmp.lasa import load_demonstrations
+from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
+
+
+@EnvConfig.register_subclass("lasa")
+@dataclass
+class LasaEnvConfig(EnvConfig):
+    """The LASA handwriting environment `lerobot_rfmp/LASA-v0` (see `lerobot_rfmp.envs.lasa_env.LasaEnv`).
+
+    Args:
+        task: The LASA shape, one of `lerobot_rfmp.lasa.AVAILABLE_SHAPES` (e.g. "Sshape", "WShape", "Multi_L").
+        fps: Steps per second. None takes the demonstrations' rate (the fps of the converted dataset); another value
+            is an error, since one step of the environment is one step of the dataset.
+        manifold: "euclidean" (positions in millimetres on R^2) or "sphere" (unit vectors of S^2).
+        start: "demo" starts from the demonstrations' own starts (demonstration `seed % n_demos` when reset with a
+            seed, else in turn); "random" from a random demonstration's start plus Gaussian noise.
+        start_noise: Standard deviation of the "random" start noise, as a fraction of the demonstrations' extent
+            (their largest distance to the goal).
+        episode_length: Steps per episode. The default, 200 demonstration steps plus 50, checks that the motion
+            stays at the goal after the demonstrations end.
+        goal_tolerance: Success radius around the goal at the last step, as a fraction of the extent.
+        obs_type: "state" (`agent_pos` -> `observation.state`), "pixels" (`pixels` -> `observation.image`, 48x48
+            grayscale in three channels) or "pixels_agent_pos" (both).
+        render_mode: "rgb_array", for the videos of `lerobot-eval`.
+    """
+
+    task: str | None = "Sshape"
+    fps: int | None = None
+    manifold: str = "euclidean"
+    start: str = "demo"
+    start_noise: float = 0.05
+    episode_length: int = DEFAULT_EPISODE_LENGTH
+    goal_tolerance: float = 0.02
+    obs_type: str = "state"
+    render_mode: str = "rgb_array"
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {ACTION: ACTION, "agent_pos": OBS_STATE, "pixels": OBS_IMAGE}
+    )
+
+    def __post_init__(self):
+        if self.obs_type not in OBS_TYPES:
+            raise ValueError(f"`obs_type` must be one of {OBS_TYPES}. Got {self.obs_type!r}.")
+        if self.start not in STARTS:
+            raise ValueError(f"`start` must be one of {STARTS}. Got {self.start!r}.")
+        demos = load_demonstrations(self.task, self.manifold)
+        if self.fps is None:
+            self.fps = demos.fps
+        elif self.fps != demos.fps:
+            raise ValueError(f"`fps` must be the demonstrations' rate {demos.fps} (or None). Got {self.fps}.")
+        self.features[ACTION] = PolicyFeature(type=FeatureType.ACTION, shape=(demos.dim,))
+        if self.obs_type in ("state", "pixels_agent_pos"):
+            self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(demos.dim,))
+        if self.obs_type in ("pixels", "pixels_agent_pos"):
+            self.features["pixels"] = PolicyFeature(
+                type=FeatureType.VISUAL, shape=(OBSERVATION_SIZE, OBSERVATION_SIZE, 3)
+            )
+
+    @property
+    def package_name(self) -> str:
+        return "lerobot_rfmp.envs"
+
+    @property
+    def gym_id(self) -> str:
+        return LASA_GYM_ID
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "shape": self.task,
+            "manifold": self.manifold,
+            "obs_type": self.obs_type,
+            "start": self.start,
+            "start_noise": self.start_noise,
+            "episode_length": self.episode_length,
+            "goal_tolerance": self.goal_tolerance,
+            "render_mode": self.render_mode,
+            "max_episode_steps": self.episode_length,
+        }

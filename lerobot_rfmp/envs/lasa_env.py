@@ -1,0 +1,221 @@
+"""A gymnasium environment that replays LASA handwriting motions with position actions, on R^2 or S^2."""
+
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from lerobot_rfmp.lasa import load_demonstrations, render_observation_image, render_scene
+from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
+from lerobot_rfmp.metrics import dtw_distance
+
+LASA_GYM_ID = "lerobot_rfmp/LASA-v0"
+DEFAULT_EPISODE_LENGTH = 250
+OBS_TYPES = ("state", "pixels", "pixels_agent_pos")
+STARTS = ("demo", "random")
+
+
+class LasaEnv(gym.Env):
+    """
+    ## Description
+
+    Draw a shape of the LASA handwriting dataset by moving a point, either on the plane R^2 (raw millimetres) or on
+    the unit sphere S^2 (the planar data under the central projection of `lerobot_rfmp.lasa.sphere_projection`).
+    The motion is position-controlled: the action is the next position. All demonstrations of a shape end at one
+    shared goal; a good policy follows the demonstrations, reaches the goal and stays there until the episode ends
+    (by default 50 steps after the 200 steps of a demonstration).
+
+    ## Action Space
+
+    The action is an `ndarray` with shape `(D,)`, the next position, in the dataset's units.
+
+    | Manifold  | D | Action                                             | Min  | Max |
+    |-----------|---|----------------------------------------------------|------|-----|
+    | euclidean | 2 | x, y in millimetres                                | -Inf | Inf |
+    | sphere    | 3 | x, y, z of a vector, normalized onto S^2 on `step` | -1.0 | 1.0 |
+
+    An action that is not finite, has another shape or (on the sphere) is zero raises a `ValueError`.
+
+    ## Observation Space
+
+    A `dict`, depending on `obs_type`:
+
+    | Key         | `obs_type`                   | Shape         | Dtype   | Content                                     |
+    |-------------|------------------------------|---------------|---------|---------------------------------------------|
+    | `agent_pos` | `state`, `pixels_agent_pos`  | `(D,)`        | float32 | the current position                        |
+    | `pixels`    | `pixels`, `pixels_agent_pos` | `(48, 48, 3)` | uint8   | the path drawn so far, as in the dataset    |
+
+    The picture is `lerobot_rfmp.lasa.render_observation_image` of the positions visited so far, so it is identical
+    to the dataset's `observation.image` for the same path: blank (R^2) or an empty grey sphere (S^2) at the start.
+
+    ## Rewards
+
+    *r = -min_j ||n(x) - n(d_j)||*, minus the distance of the new position x to the nearest point d_j of any
+    demonstration, in normalized coordinates n: on R^2 each axis is min-max scaled over the demonstrations to
+    [-1, 1] (as the policies normalize it); on S^2 n is the identity (chordal distance of unit vectors).
+
+    ## Success and metrics
+
+    `info["is_success"]` is False at every step except the last one of the episode, where it is True if the final
+    position is within `goal_tolerance * extent` of the shared goal; `extent` is the largest distance of a
+    demonstration point to the goal (millimetres on R^2, geodesic angle in radians on S^2). Reaching the goal and
+    leaving it again does not count. At the last step `info["dtw_distance"]` is the `lerobot_rfmp.metrics`
+    `dtw_distance` of the whole rollout (start included) to the nearest demonstration, in the normalized
+    coordinates n.
+
+    ## Starting State
+
+    - `start="demo"`: the start of a demonstration: demonstration `seed % n_demos` when `reset` gets a seed, else
+      the next one in turn (the counter continues after the last demonstration used).
+    - `start="random"`: the start of a random demonstration plus Gaussian noise of standard deviation
+      `start_noise * extent` per ambient coordinate, normalized back onto S^2 on the sphere.
+
+    `reset` returns `info["demo_index"]`, the demonstration whose start was used.
+
+    ## Episode End
+
+    The episode is truncated after `episode_length` steps; it never terminates. Register or make it with a
+    matching `max_episode_steps` (the registered default matches the default `episode_length`).
+
+    ## Arguments
+
+    - `shape`: a name of `lerobot_rfmp.lasa.AVAILABLE_SHAPES`, default `"Sshape"`.
+    - `manifold`: `"euclidean"` or `"sphere"`.
+    - `obs_type`: `"state"`, `"pixels"` or `"pixels_agent_pos"`.
+    - `start`, `start_noise`: see Starting State (default `"demo"`, 0.05).
+    - `episode_length`: steps per episode, default 250.
+    - `goal_tolerance`: success radius as a fraction of `extent`, default 0.02.
+    - `render_mode`: `"rgb_array"` (a 384x384 picture of the demonstrations and the rollout) or None.
+
+    ```python
+    import gymnasium as gym
+    import lerobot_rfmp.envs  # registers the id
+
+    env = gym.make("lerobot_rfmp/LASA-v0", shape="Sshape", manifold="sphere", obs_type="pixels_agent_pos")
+    ```
+
+    ## Version History
+
+    - v0: Initial version.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        shape: str = "Sshape",
+        manifold: str = "euclidean",
+        obs_type: str = "state",
+        start: str = "demo",
+        start_noise: float = 0.05,
+        episode_length: int = DEFAULT_EPISODE_LENGTH,
+        goal_tolerance: float = 0.02,
+        render_mode: str | None = "rgb_array",
+    ):
+        if obs_type not in OBS_TYPES:
+            raise ValueError(f"`obs_type` must be one of {OBS_TYPES}. Got {obs_type!r}.")
+        if start not in STARTS:
+            raise ValueError(f"`start` must be one of {STARTS}. Got {start!r}.")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"`render_mode` must be None or one of {self.metadata['render_modes']}. Got {render_mode!r}."
+            )
+        if episode_length < 1:
+            raise ValueError(f"`episode_length` must be at least 1. Got {episode_length}.")
+        self.demos = load_demonstrations(shape, manifold)
+        self.manifold = manifold
+        self.obs_type = obs_type
+        self.start = start
+        self.start_noise = start_noise
+        self.episode_length = episode_length
+        self.goal_tolerance = goal_tolerance
+        self.render_mode = render_mode
+        self.task = shape
+        self.task_description = self.demos.task
+        self.metadata = {**self.metadata, "render_fps": self.demos.fps}
+
+        dim = self.demos.dim
+        bound = 1.0 if manifold == "sphere" else np.inf
+        self.action_space = spaces.Box(-bound, bound, shape=(dim,), dtype=np.float32)
+        observation_spaces = {}
+        if obs_type in ("state", "pixels_agent_pos"):
+            observation_spaces["agent_pos"] = spaces.Box(-bound, bound, shape=(dim,), dtype=np.float32)
+        if obs_type in ("pixels", "pixels_agent_pos"):
+            image_shape = (OBSERVATION_SIZE, OBSERVATION_SIZE, 3)
+            observation_spaces["pixels"] = spaces.Box(0, 255, shape=image_shape, dtype=np.uint8)
+        self.observation_space = spaces.Dict(observation_spaces)
+
+        points = self.demos.positions.reshape(-1, dim)
+        self._low, self._high = points.min(axis=0), points.max(axis=0)
+        self._normalized_demos = self._normalize(self.demos.positions)
+        self._extent = self._distance_to_goal(points).max()
+        self._next_demo = 0
+        self._path: list[np.ndarray] = []
+
+    def _normalize(self, points: np.ndarray) -> np.ndarray:
+        """The coordinates of the reward and the DTW distance (see the class docstring)."""
+        if self.manifold == "sphere":
+            return points
+        return 2 * (points - self._low) / (self._high - self._low) - 1
+
+    def _distance_to_goal(self, points: np.ndarray) -> np.ndarray:
+        if self.manifold == "sphere":
+            return np.arccos(np.clip(points @ self.demos.goal, -1.0, 1.0))
+        return np.linalg.norm(points - self.demos.goal, axis=-1)
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        observation = {}
+        if "agent_pos" in self.observation_space.spaces:
+            observation["agent_pos"] = self._path[-1].copy()
+        if "pixels" in self.observation_space.spaces:
+            observation["pixels"] = render_observation_image(np.stack(self._path), self.manifold, self.demos.positions)
+        return observation
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if self.start == "demo":
+            demo_index = (seed if seed is not None else self._next_demo) % self.demos.n_demos
+            self._next_demo = demo_index + 1
+            position = self.demos.positions[demo_index, 0]
+        else:
+            demo_index = int(self.np_random.integers(self.demos.n_demos))
+            noise = self.np_random.normal(scale=self.start_noise * self._extent, size=self.demos.dim)
+            position = self.demos.positions[demo_index, 0] + noise
+            if self.manifold == "sphere":
+                position = position / np.linalg.norm(position)
+        # The path is kept in float32, the precision of the observations, so that pictures match the dataset's.
+        self._path = [position.astype(np.float32)]
+        return self._observation(), {"demo_index": demo_index}
+
+    def step(self, action: np.ndarray):
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"The action must have shape {self.action_space.shape}. Got {action.shape}.")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"The action must be finite. Got {action}.")
+        if self.manifold == "sphere":
+            norm = np.linalg.norm(action)
+            if norm == 0:
+                raise ValueError("An action on the sphere must be a nonzero vector (it is normalized onto S^2).")
+            action = action / norm
+        self._path.append(action.astype(np.float32))
+
+        position = self._normalize(self._path[-1].astype(np.float64))
+        reward = -float(np.linalg.norm(self._normalized_demos - position, axis=-1).min())
+        truncated = len(self._path) > self.episode_length
+        info: dict[str, Any] = {"is_success": False}
+        if truncated:
+            at_goal = self._distance_to_goal(self._path[-1].astype(np.float64)) <= self.goal_tolerance * self._extent
+            rollout = self._normalize(np.stack(self._path).astype(np.float64))
+            info["is_success"] = bool(at_goal)
+            info["dtw_distance"] = min(dtw_distance(rollout, demo) for demo in self._normalized_demos)
+        return self._observation(), reward, False, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn(
+                "Calling `render` without a render mode: make the environment with render_mode='rgb_array'."
+            )
+            return None
+        return render_scene(np.stack(self._path), self.manifold, self.demos.positions, self.demos.goal)
