@@ -183,6 +183,12 @@ class RFMPModel(nn.Module):
         context = features[batch_index, positions.view(1, -1, 1) - gap]  # (B, R, K, F)
         reference = features[:, positions].unsqueeze(2).expand_as(context)
 
+        # Steps past the episode end repeat its last action, whatever the loader padded them with, so padded
+        # values never reach the vector field's input.
+        positions_a = torch.arange(actions.shape[1], device=device)
+        last_valid = torch.where(~action_pad, positions_a, -1).amax(dim=1, keepdim=True).clamp(min=0)  # (B, 1)
+        held = actions.gather(1, last_valid.unsqueeze(-1).expand(-1, 1, self.action_dim))
+        actions = torch.where((positions_a > last_valid).unsqueeze(-1), held, actions)
         # The chunk of reference j is actions[j : j + horizon].
         x1 = actions.unfold(1, cfg.horizon, 1).transpose(-1, -2)  # (B, R, T_a, D)
         step_valid = ref_valid.unsqueeze(-1).expand(-1, -1, cfg.horizon)

@@ -1,5 +1,7 @@
 """The MLP vector field v_theta(x_t, t | o) of RFMP."""
 
+import itertools
+
 import torch
 from torch import nn
 
@@ -42,7 +44,7 @@ class MLPVectorField(nn.Module):
     def __init__(self, state_dim: int, condition_dim: int, hidden_dim: int, num_layers: int):
         super().__init__()
         widths = [state_dim + condition_dim + 1] + [hidden_dim] * (num_layers - 1)
-        self.layers = nn.ModuleList(TimeConditionedLinear(i, o) for i, o in zip(widths[:-1], widths[1:], strict=True))
+        self.layers = nn.ModuleList(TimeConditionedLinear(i, o) for i, o in itertools.pairwise(widths))
         self.activations = nn.ModuleList(LearnableSwish(hidden_dim) for _ in range(num_layers - 1))
         self.output = nn.Linear(hidden_dim, state_dim)
 

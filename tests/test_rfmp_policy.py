@@ -1,0 +1,241 @@
+"""RFMPConfig and RFMPPolicy in Python: config errors, the observation vector, the loss, sampling, save/load."""
+
+import pytest
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+
+from lerobot_rfmp.configuration_rfmp import RFMPConfig
+from lerobot_rfmp.modeling_rfmp import RFMPPolicy, sample_context_gap
+
+DIMS = {"euclidean": 2, "sphere": 3}
+
+
+def make_config(manifold="euclidean", state_dim=None, action_dim=None, **kwargs) -> RFMPConfig:
+    dim = DIMS.get(manifold, 2)
+    return RFMPConfig(
+        manifold=manifold,
+        device="cpu",
+        input_features={"observation.state": PolicyFeature(FeatureType.STATE, (state_dim or dim,))},
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (action_dim or dim,))},
+        **kwargs,
+    )
+
+
+def random_states(manifold: str, *shape: int, generator=None) -> torch.Tensor:
+    x = torch.randn(*shape, DIMS[manifold], generator=generator)
+    return torch.nn.functional.normalize(x, dim=-1) if manifold == "sphere" else x.clamp(-1, 1)
+
+
+def training_batch(config: RFMPConfig, batch_size=4, seed=0) -> dict[str, torch.Tensor]:
+    generator = torch.Generator().manual_seed(seed)
+    num_obs, num_actions = len(config.observation_delta_indices), len(config.action_delta_indices)
+    obs_pad = torch.zeros(batch_size, num_obs, dtype=torch.bool)
+    obs_pad[0, :30] = True  # the first window starts 30 frames into the history
+    action_pad = torch.zeros(batch_size, num_actions, dtype=torch.bool)
+    action_pad[1, -5:] = True  # the second one ends 5 steps before its last chunk does
+    return {
+        "observation.state": random_states(config.manifold, batch_size, num_obs, generator=generator),
+        "observation.state_is_pad": obs_pad,
+        "action": random_states(config.manifold, batch_size, num_actions, generator=generator),
+        "action_is_pad": action_pad,
+    }
+
+
+@pytest.mark.parametrize(
+    "kwargs,message",
+    [
+        ({"n_action_steps": 9, "horizon": 8}, "cannot exceed the prediction `horizon`"),
+        ({"ode_solver": "heun"}, "`ode_solver` must be one of"),
+        ({"manifold": "sphere", "ode_solver": "dopri5"}, "'dopri5' solver only integrates on Euclidean"),
+        ({"manifold": "torus"}, "Unknown manifold 'torus'"),
+        ({"context_window": 0}, "`context_window` must be a positive integer"),
+        ({"ema_decay": 1.0}, "`ema_decay` must be in"),
+        ({"manifold": "euclidean:3,sphere:4"}, "per-factor normalization"),
+    ],
+)
+def test_config_errors(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        RFMPConfig(**kwargs)
+
+
+def test_sphere_features_are_not_normalized():
+    mapping = RFMPConfig(manifold="sphere").normalization_mapping
+    assert mapping["STATE"].value == "IDENTITY" and mapping["ACTION"].value == "IDENTITY"
+    assert RFMPConfig().normalization_mapping["STATE"].value == "MIN_MAX"
+
+
+def test_missing_features_are_named():
+    config = make_config()
+    config.input_features = {}
+    with pytest.raises(ValueError, match="'observation.state'"):
+        RFMPPolicy(config)
+    config = make_config()
+    config.output_features = {}
+    with pytest.raises(ValueError, match="'action'"):
+        RFMPPolicy(config)
+
+
+def test_dimension_that_does_not_fit_the_manifold_is_named():
+    with pytest.raises(ValueError, match="`action` of dimension 1 does not fit the manifold"):
+        RFMPPolicy(make_config("sphere", state_dim=3, action_dim=1))
+
+
+def test_sample_context_gap_stays_in_the_window_and_the_history():
+    num_previous = torch.tensor([0, 1, 3, 10, 100, 1000]).repeat(2000)
+    gap = sample_context_gap(num_previous, context_window=50)
+    assert (gap[num_previous == 0] == 0).all()
+    valid = num_previous > 0
+    assert (gap[valid] >= 1).all() and (gap <= num_previous.clamp(max=50)).all()
+    assert set(gap[num_previous == 3].tolist()) == {1, 2, 3}
+    assert gap[num_previous == 1000].max() == 50
+
+
+@pytest.mark.parametrize("manifold", ["euclidean", "sphere"])
+def test_forward_gives_a_finite_loss_and_gradients_and_leaves_the_batch_alone(manifold):
+    config = make_config(manifold)
+    policy = RFMPPolicy(config)
+    batch = training_batch(config)
+    before = {k: v.clone() for k, v in batch.items()}
+    loss, info = policy.forward(batch)
+    loss.backward()
+    assert torch.isfinite(loss) and info["flow_matching_loss"] == loss.item()
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in policy.model.parameters())
+    assert all(p.grad is None for p in policy.ema_model.parameters())
+    for key, value in before.items():
+        torch.testing.assert_close(batch[key], value)
+
+
+def test_padded_steps_past_the_episode_end_never_reach_the_loss_and_count_only_when_held():
+    losses = {}
+    for hold in (False, True):
+        config = make_config(hold_final_action=hold)
+        torch.manual_seed(0)
+        policy = RFMPPolicy(config)
+        batch = training_batch(config)
+        changed = {k: v.clone() for k, v in batch.items()}
+        changed["action"][1, -5:] += 0.5
+        torch.manual_seed(0)
+        losses[hold] = policy.forward(batch)[0]
+        torch.manual_seed(0)
+        assert policy.forward(changed)[0] == losses[hold]
+    assert losses[False] != losses[True]
+
+
+def test_padded_history_is_never_used_as_context():
+    config = make_config(context_window=20, references_per_sample=4)
+    policy = RFMPPolicy(config)
+    batch = training_batch(config)
+    batch["observation.state_is_pad"][:] = False
+    batch["observation.state_is_pad"][:, :10] = True
+    changed = {k: v.clone() for k, v in batch.items()}
+    changed["observation.state"][:, :10] = 100.0  # padded frames: must not reach the vector field
+    torch.manual_seed(0)
+    loss = policy.forward(batch)[0]
+    torch.manual_seed(0)
+    assert policy.forward(changed)[0] == loss
+
+
+@pytest.mark.parametrize(
+    "key,value,message",
+    [
+        ("observation.state", float("nan"), "'observation.state' is not on the manifold 'sphere': it contains NaN"),
+        ("observation.state", 2.0, "'observation.state' is not on the manifold 'sphere': its sphere part"),
+        ("action", float("inf"), "'action' is not on the manifold 'sphere': it contains NaN or infinite"),
+    ],
+)
+def test_bad_training_batches_are_named(key, value, message):
+    config = make_config("sphere")
+    batch = training_batch(config)
+    batch[key][0, 3] = value
+    with pytest.raises(ValueError, match=message):
+        RFMPPolicy(config).forward(batch)
+
+
+def test_batch_without_action_is_named():
+    config = make_config()
+    batch = training_batch(config)
+    del batch["action"]
+    with pytest.raises(ValueError, match="no 'action' feature"):
+        RFMPPolicy(config).forward(batch)
+
+
+def test_bad_observations_at_inference_are_named():
+    policy = RFMPPolicy(make_config("sphere"))
+    with pytest.raises(ValueError, match="no 'observation.state'"):
+        policy.select_action({"observation.image": torch.zeros(1, 3, 48, 48)})
+    with pytest.raises(ValueError, match=r"must have shape \(batch, 3\)"):
+        policy.select_action({"observation.state": torch.zeros(1, 2)})
+    with pytest.raises(ValueError, match="off unit norm"):
+        policy.select_action({"observation.state": torch.tensor([[0.0, 0.0, 0.5]])})
+
+
+@pytest.mark.parametrize("manifold,solver", [("euclidean", "euler"), ("euclidean", "dopri5"), ("sphere", "rk4")])
+def test_select_action_replans_every_n_action_steps(manifold, solver):
+    config = make_config(manifold, ode_solver=solver, horizon=6, n_action_steps=3)
+    policy = RFMPPolicy(config).eval()
+    calls = []
+    generate = policy.ema_model.generate_actions
+    policy.ema_model.generate_actions = lambda *args, **kwargs: calls.append(1) or generate(*args, **kwargs)
+    state = random_states(manifold, 2)
+    for _ in range(7):
+        action = policy.select_action({"observation.state": state})
+        state = action
+    assert action.shape == (2, DIMS[manifold]) and len(calls) == 3
+    if manifold == "sphere":
+        torch.testing.assert_close(action.norm(dim=-1), torch.ones(2), atol=1e-5, rtol=0)
+    policy.reset()
+    assert not policy._history and not policy._action_queue
+
+
+def test_sphere_chunks_stay_on_the_sphere():
+    policy = RFMPPolicy(make_config("sphere")).eval()
+    chunk = policy.predict_action_chunk({"observation.state": random_states("sphere", 64)})
+    assert chunk.shape == (64, 8, 3)
+    assert (chunk.norm(dim=-1) - 1).abs().max() < 1e-5
+
+
+def test_changing_batch_size_without_reset_is_an_error():
+    policy = RFMPPolicy(make_config())
+    policy.select_action({"observation.state": torch.zeros(2, 2)})
+    with pytest.raises(ValueError, match="without reset"):
+        policy.select_action({"observation.state": torch.zeros(3, 2)})
+
+
+def test_ema_moves_towards_the_trained_weights_and_is_used_for_inference():
+    policy = RFMPPolicy(make_config(ema_decay=0.999))
+    with torch.no_grad():
+        for p in policy.model.parameters():
+            p.add_(1.0)
+    ema_before = [p.clone() for p in policy.ema_model.parameters()]
+    policy.update()
+    # The warm-up decay of the first update is 1/10, so the EMA moves 90 % of the way.
+    for before, ema, trained in zip(ema_before, policy.ema_model.parameters(), policy.model.parameters(), strict=True):
+        torch.testing.assert_close(ema, before + 0.9 * (trained - before))
+    noise = torch.zeros(1, 2)
+    obs = {"observation.state": torch.zeros(1, 2)}
+    torch.manual_seed(0)
+    expected = policy.ema_model.generate_actions(
+        obs["observation.state"], obs["observation.state"], torch.zeros(1), noise
+    )
+    torch.testing.assert_close(policy.predict_action_chunk(obs, noise=noise), expected)
+
+
+@pytest.mark.parametrize("manifold", ["euclidean", "sphere"])
+def test_save_and_load_give_the_same_actions(manifold, tmp_path):
+    policy = RFMPPolicy(make_config(manifold))
+    policy.forward(training_batch(policy.config))[0].backward()
+    policy.update()
+    policy.save_pretrained(tmp_path)
+    loaded = RFMPPolicy.from_pretrained(tmp_path)
+    assert loaded.config.manifold == manifold
+    states = random_states(manifold, 5, 12, generator=torch.Generator().manual_seed(1))
+    for p in (policy, loaded):
+        p.eval()
+        p.reset()
+    for k in range(12):
+        obs = {"observation.state": states[:, k]}
+        torch.manual_seed(k)
+        a = policy.select_action(obs)
+        torch.manual_seed(k)
+        b = loaded.select_action(obs)
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
