@@ -1,0 +1,1 @@
+"""Conversion of the LASA demonstrations to LeRobot datasets."""

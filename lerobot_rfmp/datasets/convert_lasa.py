@@ -1,0 +1,135 @@
+"""Convert the LASA demonstrations of one shape and manifold to a local LeRobotDataset (format v3.0).
+
+One episode per demonstration, one frame per step (200):
+
+- `observation.state`: the position at step k (float32; x, y in millimetres on R^2, a unit vector on S^2);
+- `action`: the position at step k + 1, the last step repeating the last position;
+- `observation.image`: `render_observation_image` of the path up to step k (48x48 grayscale in three channels,
+  stored as PNG images, so no video codec is needed);
+- `task`: e.g. "Draw the LASA Sshape on the sphere".
+
+Usage: `lerobot-rfmp-convert-lasa --shape Sshape --manifold sphere --root data/lasa_sshape_sphere`, then train with
+`lerobot-train --dataset.repo_id=lasa/sshape_sphere --dataset.root=data/lasa_sshape_sphere ...`.
+"""
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import datasets
+import numpy as np
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
+
+from lerobot_rfmp.lasa import (
+    AVAILABLE_SHAPES,
+    MANIFOLDS,
+    LasaDemonstrations,
+    load_demonstrations,
+    render_observation_image,
+)
+from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
+
+_AXIS_NAMES = {"euclidean": ["x", "y"], "sphere": ["x", "y", "z"]}
+
+
+def default_repo_id(shape: str, manifold: str) -> str:
+    """The dataset's label, e.g. "lasa/sshape_sphere" (nothing is pushed: it only names the local dataset)."""
+    return f"lasa/{shape.lower()}_{manifold}"
+
+
+def dataset_features(manifold: str) -> dict[str, dict]:
+    """The LeRobot feature specification of a converted LASA dataset."""
+    names = _AXIS_NAMES[manifold]
+    return {
+        OBS_STATE: {"dtype": "float32", "shape": (len(names),), "names": names},
+        ACTION: {"dtype": "float32", "shape": (len(names),), "names": names},
+        OBS_IMAGE: {
+            "dtype": "image",
+            "shape": (OBSERVATION_SIZE, OBSERVATION_SIZE, 3),
+            "names": ["height", "width", "channels"],
+        },
+    }
+
+
+def _check_root(root: Path) -> None:
+    if root.exists() and (not root.is_dir() or any(root.iterdir())):
+        raise FileExistsError(f"{root} already exists and is not an empty directory; choose another --root.")
+
+
+def _add_episodes(dataset: LeRobotDataset, demos: LasaDemonstrations) -> None:
+    # The images are drawn from the float32 states, the values the environment observes, so they match its pictures.
+    states = demos.positions.astype(np.float32)
+    actions = np.concatenate([states[:, 1:], states[:, -1:]], axis=1)
+    for episode_states, episode_actions in zip(states, actions, strict=True):
+        for k, (state, action) in enumerate(zip(episode_states, episode_actions, strict=True)):
+            image = render_observation_image(episode_states[: k + 1], demos.manifold, demos.positions)
+            dataset.add_frame({OBS_STATE: state, ACTION: action, OBS_IMAGE: image, "task": demos.task})
+        dataset.save_episode()
+
+
+def convert_lasa(shape: str, manifold: str, root: str | Path, repo_id: str | None = None) -> Path:
+    """Write the LeRobotDataset of `shape` on `manifold` to `root` and return `root`.
+
+    The dataset is written to a temporary directory next to `root` and renamed at the end, so a failure leaves
+    nothing behind.
+
+    Raises:
+        ValueError: if the shape or the manifold is unknown.
+        FileExistsError: if `root` exists and is not an empty directory.
+    """
+    demos = load_demonstrations(shape, manifold)
+    root = Path(root)
+    _check_root(root)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    staging_parent = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
+    try:
+        # LeRobotDataset.create wants a directory that does not exist yet.
+        staging = staging_parent / "dataset"
+        dataset = LeRobotDataset.create(
+            repo_id or default_repo_id(shape, manifold),
+            fps=demos.fps,
+            features=dataset_features(manifold),
+            root=staging,
+            use_videos=False,
+        )
+        try:
+            _add_episodes(dataset, demos)
+        finally:
+            # Also on failure: the writer flushes its buffers when finalized or garbage-collected, which would
+            # recreate files in a directory already removed.
+            dataset.finalize()
+        if root.exists():
+            root.rmdir()
+        staging.rename(root)
+    finally:
+        shutil.rmtree(staging_parent, ignore_errors=True)
+    return root
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        prog="lerobot-rfmp-convert-lasa",
+        description="Convert the LASA handwriting demonstrations of one shape to a local LeRobotDataset (v3.0).",
+        epilog=f"Shapes: {', '.join(AVAILABLE_SHAPES)}.",
+    )
+    parser.add_argument("--shape", required=True, choices=AVAILABLE_SHAPES, metavar="NAME", help="LASA shape")
+    parser.add_argument("--manifold", required=True, choices=MANIFOLDS, help="positions on the plane or the sphere")
+    parser.add_argument("--root", required=True, type=Path, help="new (or empty) directory for the dataset")
+    parser.add_argument("--repo-id", help="dataset label (default: lasa/<shape>_<manifold>); nothing is pushed")
+    args = parser.parse_args(argv)
+    datasets.disable_progress_bars()  # one bar per episode from LeRobot's PNG embedding, noise on a terminal
+    start = time.perf_counter()
+    try:
+        root = convert_lasa(args.shape, args.manifold, args.root, args.repo_id)
+    except FileExistsError as error:
+        parser.error(str(error))
+    print(
+        f"Wrote the LASA {args.shape} on the {args.manifold} manifold to {root} in {time.perf_counter() - start:.1f} s."
+    )
+
+
+if __name__ == "__main__":
+    main()

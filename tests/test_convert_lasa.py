@@ -1,0 +1,100 @@
+"""Conversion of the LASA demonstrations to LeRobot datasets."""
+
+import numpy as np
+import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_rfmp.datasets import convert_lasa as convert_module
+from lerobot_rfmp.datasets.convert_lasa import convert_lasa, main
+from lerobot_rfmp.lasa import MANIFOLDS, load_demonstrations, render_observation_image
+
+
+@pytest.fixture(scope="module", params=MANIFOLDS)
+def converted_sshape(request, tmp_path_factory):
+    """(manifold, root) of the Sshape converted on each manifold; the euclidean root exists empty beforehand."""
+    root = tmp_path_factory.mktemp("lasa") / f"sshape_{request.param}"
+    if request.param == "euclidean":
+        root.mkdir()
+    assert convert_lasa("Sshape", request.param, root) == root
+    return request.param, root
+
+
+def test_dataset_contents(converted_sshape):
+    manifold, root = converted_sshape
+    dataset = LeRobotDataset(f"lasa/sshape_{manifold}", root=root)
+    demos = load_demonstrations("Sshape", manifold)
+    dim = demos.dim
+    assert dataset.meta.info.codebase_version == "v3.0"
+    assert dataset.num_episodes == 7 and dataset.num_frames == 7 * 200
+    assert dataset.fps == demos.fps
+    assert dataset.meta.features["observation.state"]["names"] == (["x", "y"] if dim == 2 else ["x", "y", "z"])
+    assert dataset.meta.features["observation.image"]["dtype"] == "image"
+    assert not list(root.parent.glob(".sshape*")), "the temporary directory is removed"
+
+    columns = dataset.hf_dataset.with_format("numpy")
+    states = np.stack(columns["observation.state"]).reshape(7, 200, dim)
+    actions = np.stack(columns["action"]).reshape(7, 200, dim)
+    assert states.dtype == actions.dtype == np.float32
+    np.testing.assert_array_equal(states, demos.positions.astype(np.float32))
+    np.testing.assert_array_equal(actions[:, :-1], states[:, 1:])
+    np.testing.assert_array_equal(actions[:, -1], states[:, -1])
+    if manifold == "sphere":
+        np.testing.assert_allclose(np.linalg.norm(states, axis=-1), 1.0, atol=1e-6)
+        np.testing.assert_allclose(states[:, -1], np.broadcast_to(states[0, -1], (7, 3)), atol=1e-6)
+
+    for index in (0, 1, 200 * 3 + 120):
+        frame = dataset[index]
+        episode, k = divmod(index, 200)
+        assert frame["task"] == f"Draw the LASA Sshape on the {'plane' if manifold == 'euclidean' else 'sphere'}"
+        assert frame["observation.image"].shape == (3, 48, 48)
+        image = (frame["observation.image"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        np.testing.assert_array_equal(
+            image, render_observation_image(states[episode, : k + 1], manifold, demos.positions)
+        )
+
+
+def test_help_lists_the_shapes(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--help"])
+    assert exit_info.value.code == 0
+    out = capsys.readouterr().out
+    assert "Sshape" in out and "Multi_L" in out and "--manifold" in out
+
+
+def test_unknown_shape_is_a_clear_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--shape", "Circle", "--manifold", "sphere", "--root", str(tmp_path / "out")])
+    assert exit_info.value.code != 0
+    err = capsys.readouterr().err
+    assert "invalid choice: 'Circle'" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(ValueError, match="Unknown LASA shape"):
+        convert_lasa("Circle", "sphere", tmp_path / "out")
+
+
+def test_non_empty_root_is_a_clear_error(tmp_path, capsys):
+    root = tmp_path / "out"
+    root.mkdir()
+    (root / "keep.txt").write_text("mine")
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--shape", "Sshape", "--manifold", "euclidean", "--root", str(root)])
+    assert exit_info.value.code != 0
+    assert "already exists" in capsys.readouterr().err
+    assert [path.name for path in root.iterdir()] == ["keep.txt"]
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["out"]
+
+
+def test_failure_leaves_nothing_behind(tmp_path, monkeypatch):
+    calls = 0
+
+    def failing_render(*args):
+        nonlocal calls
+        calls += 1
+        if calls > 250:  # after the first episode was saved
+            raise RuntimeError("rendering failed")
+        return render_observation_image(*args)
+
+    monkeypatch.setattr(convert_module, "render_observation_image", failing_render)
+    with pytest.raises(RuntimeError, match="rendering failed"):
+        convert_lasa("Sshape", "sphere", tmp_path / "out")
+    assert list(tmp_path.iterdir()) == []
