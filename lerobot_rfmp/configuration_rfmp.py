@@ -38,6 +38,12 @@ class RFMPConfig(PreTrainedConfig):
         hold_final_action: Past the end of an episode, train the chunk to hold the last action (the demonstration
             has come to rest, so the policy learns to stay at the goal). When False, those padded steps are masked
             out of the loss.
+        references_past_end: Reference frames reach up to this many steps past the end of an episode, where the
+            demonstration rests at its last frame (needs `hold_final_action`). They teach the policy to stay at
+            the goal once it is there.
+        state_noise_std: Standard deviation of the noise added to the reference and context states in training
+            (normalized units; along the manifold), so that the policy learns to steer back to the
+            demonstrations from nearby states.
         hidden_dim: Width of the MLP vector field.
         num_layers: Number of linear layers of the MLP vector field.
         euclidean_base_sigma: Standard deviation of the Gaussian base distribution on Euclidean factors (in
@@ -80,6 +86,8 @@ class RFMPConfig(PreTrainedConfig):
     references_per_sample: int = 16
     samples_per_reference: int = 4
     hold_final_action: bool = True
+    references_past_end: int = 16
+    state_noise_std: float = 0.0
 
     # Vector field.
     hidden_dim: int = 64
@@ -134,6 +142,14 @@ class RFMPConfig(PreTrainedConfig):
                 f"`n_action_steps` ({self.n_action_steps}) cannot exceed the prediction `horizon` ({self.horizon}): "
                 "a chunk only holds `horizon` actions."
             )
+        if self.references_past_end < 0 or (self.references_past_end > 0 and not self.hold_final_action):
+            raise ValueError(
+                "`references_past_end` must be >= 0, and 0 unless `hold_final_action` is set (references past the "
+                f"end rest at the last frame). Got {self.references_past_end} with hold_final_action="
+                f"{self.hold_final_action}."
+            )
+        if self.state_noise_std < 0:
+            raise ValueError(f"`state_noise_std` must be >= 0. Got {self.state_noise_std}.")
         if self.num_layers < 2:
             raise ValueError(f"`num_layers` must be at least 2 (input and output layers). Got {self.num_layers}.")
         if self.ode_solver not in ODE_SOLVERS:
@@ -180,13 +196,16 @@ class RFMPConfig(PreTrainedConfig):
 
     @property
     def observation_delta_indices(self) -> list:
-        # Each of the last `references_per_sample` frames is a reference with `context_window` frames behind it.
-        return list(range(1 - self.context_window - self.references_per_sample, 1))
+        # `references_per_sample` consecutive references ending `references_past_end` steps after the sampled
+        # frame, each with `context_window` frames behind it.
+        last_reference = self.references_past_end
+        return list(range(last_reference + 1 - self.context_window - self.references_per_sample, last_reference + 1))
 
     @property
     def action_delta_indices(self) -> list:
         # The chunks of all reference frames of the window.
-        return list(range(1 - self.references_per_sample, self.horizon))
+        last_reference = self.references_past_end
+        return list(range(last_reference + 1 - self.references_per_sample, last_reference + self.horizon))
 
     @property
     def reward_delta_indices(self) -> None:

@@ -124,6 +124,21 @@ class RFMPPolicy(PreTrainedPolicy):
             raise ValueError(f"'{key}' is not on the manifold '{self.config.manifold}': {reason}.")
 
 
+def hold_after_episode_end(values: Tensor, is_pad: Tensor) -> tuple[Tensor, Tensor]:
+    """Replace the frames padded after the episode end by its last frame: the demonstration rests there.
+
+    values: (B, L, ...) frames of a window, is_pad: (B, L). Returns the values and the number (B, 1) of frames
+    padded before the episode start, which hold nothing.
+    """
+    positions = torch.arange(values.shape[1], device=values.device)
+    inside = ~is_pad
+    num_before_start = torch.where(inside, positions, values.shape[1]).amin(dim=1, keepdim=True)
+    last_inside = torch.where(inside, positions, -1).amax(dim=1, keepdim=True).clamp(min=0)
+    index = last_inside.view(-1, 1, *([1] * (values.ndim - 2))).expand(-1, 1, *values.shape[2:])
+    after_end = (positions > last_inside).view(*is_pad.shape, *([1] * (values.ndim - 2)))
+    return torch.where(after_end, values.gather(1, index), values), num_before_start
+
+
 def sample_context_gap(num_previous: Tensor, context_window: int) -> Tensor:
     """Gaps tau - c, uniform in {1, ..., min(context_window, num_previous)}; 0 where there is no previous frame.
 
@@ -158,6 +173,13 @@ class RFMPModel(nn.Module):
         """Observation features (..., F) of each frame: the (normalized) state."""
         return batch[OBS_STATE]
 
+    def perturb_states(self, states: Tensor) -> Tensor:
+        """Observed states moved by `state_noise_std` along the manifold, so the policy learns to steer back."""
+        if self.config.state_noise_std == 0:
+            return states
+        noise = self.manifold.proju(states, self.config.state_noise_std * torch.randn_like(states))
+        return self.manifold.expmap(states, noise)
+
     def velocity(self, x: Tensor, t: Tensor, reference: Tensor, context: Tensor, gap: Tensor) -> Tensor:
         """The field at chunks x (N, horizon, D) and times t (N,), projected onto the tangent space at x."""
         condition = torch.cat([reference, context, (gap.float() / self.config.context_window).unsqueeze(-1)], dim=-1)
@@ -173,22 +195,18 @@ class RFMPModel(nn.Module):
         batch_size, num_refs, num_draws = features.shape[0], cfg.references_per_sample, cfg.samples_per_reference
         device = features.device
 
-        # Reference j sits at window position W + j; padding only precedes the episode start.
+        features, num_before_start = hold_after_episode_end(features, obs_pad)
+        actions, _ = hold_after_episode_end(actions, action_pad)
+
+        # Reference j sits at window position W + j and needs a frame inside the episode or after its end.
         positions = cfg.context_window + torch.arange(num_refs, device=device)
-        first_valid = obs_pad.sum(dim=1, keepdim=True)  # (B, 1)
-        ref_valid = ~obs_pad[:, positions]  # (B, R)
-        num_previous = (positions.unsqueeze(0) - first_valid).clamp(min=0)  # (B, R)
+        ref_valid = positions.unsqueeze(0) >= num_before_start  # (B, R)
+        num_previous = (positions.unsqueeze(0) - num_before_start).clamp(min=0)  # (B, R)
         gap = sample_context_gap(num_previous.unsqueeze(-1).expand(-1, -1, num_draws), cfg.context_window)
         batch_index = torch.arange(batch_size, device=device).view(-1, 1, 1)
-        context = features[batch_index, positions.view(1, -1, 1) - gap]  # (B, R, K, F)
-        reference = features[:, positions].unsqueeze(2).expand_as(context)
+        context = self.perturb_states(features[batch_index, positions.view(1, -1, 1) - gap])  # (B, R, K, F)
+        reference = self.perturb_states(features[:, positions].unsqueeze(2).expand_as(context))
 
-        # Steps past the episode end repeat its last action, whatever the loader padded them with, so padded
-        # values never reach the vector field's input.
-        positions_a = torch.arange(actions.shape[1], device=device)
-        last_valid = torch.where(~action_pad, positions_a, -1).amax(dim=1, keepdim=True).clamp(min=0)  # (B, 1)
-        held = actions.gather(1, last_valid.unsqueeze(-1).expand(-1, 1, self.action_dim))
-        actions = torch.where((positions_a > last_valid).unsqueeze(-1), held, actions)
         # The chunk of reference j is actions[j : j + horizon].
         x1 = actions.unfold(1, cfg.horizon, 1).transpose(-1, -2)  # (B, R, T_a, D)
         step_valid = ref_valid.unsqueeze(-1).expand(-1, -1, cfg.horizon)

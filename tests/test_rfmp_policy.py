@@ -5,7 +5,7 @@ import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 
 from lerobot_rfmp.configuration_rfmp import RFMPConfig
-from lerobot_rfmp.modeling_rfmp import RFMPPolicy, sample_context_gap
+from lerobot_rfmp.modeling_rfmp import RFMPPolicy, hold_after_episode_end, sample_context_gap
 
 DIMS = {"euclidean": 2, "sphere": 3}
 
@@ -108,7 +108,7 @@ def test_forward_gives_a_finite_loss_and_gradients_and_leaves_the_batch_alone(ma
 def test_padded_steps_past_the_episode_end_never_reach_the_loss_and_count_only_when_held():
     losses = {}
     for hold in (False, True):
-        config = make_config(hold_final_action=hold)
+        config = make_config(hold_final_action=hold, references_past_end=16 if hold else 0)
         torch.manual_seed(0)
         policy = RFMPPolicy(config)
         batch = training_batch(config)
@@ -239,3 +239,42 @@ def test_save_and_load_give_the_same_actions(manifold, tmp_path):
         torch.manual_seed(k)
         b = loaded.select_action(obs)
         torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_hold_after_episode_end_repeats_the_last_frame_and_counts_the_frames_before_the_start():
+    values = torch.arange(12.0).view(2, 6, 1)
+    is_pad = torch.tensor([[True, True, False, False, False, True], [False] * 6])
+    held, num_before_start = hold_after_episode_end(values, is_pad)
+    assert held[0, :, 0].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0, 4.0]
+    torch.testing.assert_close(held[1], values[1])
+    assert num_before_start.flatten().tolist() == [2, 0]
+
+
+def test_references_past_the_episode_end_train_the_policy_to_rest():
+    config = make_config(references_past_end=4, references_per_sample=8, context_window=10)
+    assert config.observation_delta_indices[-1] == 4 and config.action_delta_indices[0] == -3
+    with pytest.raises(ValueError, match="references_past_end"):
+        make_config(references_past_end=4, hold_final_action=False)
+    # An episode ending 2 steps after the sampled frame: the references past it see the last frame and hold it.
+    batch = {k: v[:1] for k, v in training_batch(config).items()}
+    batch["observation.state_is_pad"][:] = False
+    batch["observation.state_is_pad"][0, -2:] = True
+    batch["action_is_pad"][:] = False
+    batch["action_is_pad"][0, -(2 + config.horizon - 1) :] = True
+    changed = {k: v.clone() for k, v in batch.items()}
+    changed["observation.state"][0, -2:] = 50.0
+    changed["action"][0, -(2 + config.horizon - 1) :] = 50.0
+    policy = RFMPPolicy(config)
+    torch.manual_seed(0)
+    loss = policy.forward(batch)[0]
+    torch.manual_seed(0)
+    assert policy.forward(changed)[0] == loss
+
+
+def test_state_noise_moves_states_along_the_manifold():
+    policy = RFMPPolicy(make_config("sphere", state_noise_std=0.05))
+    states = random_states("sphere", 1000)
+    moved = policy.model.perturb_states(states)
+    torch.testing.assert_close(moved.norm(dim=-1), torch.ones(1000))
+    angle = policy.model.manifold.dist(states, moved)
+    assert 0.04 < angle.mean() < 0.09

@@ -5,7 +5,9 @@ One episode per demonstration, one frame per step (200):
 - `observation.state`: the position at step k (float32; x, y in millimetres on R^2, a unit vector on S^2);
 - `action`: the position at step k + 1, the last step repeating the last position;
 - `observation.image`: `render_observation_image` of the path up to step k (48x48 grayscale in three channels,
-  stored as PNG images, so no video codec is needed);
+  stored as PNG images, so no video codec is needed), left out with `--no-images`: LeRobot loads every observation
+  feature at every frame of the window a policy asks for, so a state-based policy trains several times faster on a
+  dataset without images;
 - `task`: e.g. "Draw the LASA Sshape on the sphere".
 
 Usage: `lerobot-rfmp-convert-lasa --shape Sshape --manifold sphere --root data/lasa_sshape_sphere`, then train with
@@ -40,18 +42,20 @@ def default_repo_id(shape: str, manifold: str) -> str:
     return f"lasa/{shape.lower()}_{manifold}"
 
 
-def dataset_features(manifold: str) -> dict[str, dict]:
+def dataset_features(manifold: str, images: bool = True) -> dict[str, dict]:
     """The LeRobot feature specification of a converted LASA dataset."""
     names = _AXIS_NAMES[manifold]
-    return {
+    features = {
         OBS_STATE: {"dtype": "float32", "shape": (len(names),), "names": names},
         ACTION: {"dtype": "float32", "shape": (len(names),), "names": names},
-        OBS_IMAGE: {
+    }
+    if images:
+        features[OBS_IMAGE] = {
             "dtype": "image",
             "shape": (OBSERVATION_SIZE, OBSERVATION_SIZE, 3),
             "names": ["height", "width", "channels"],
-        },
-    }
+        }
+    return features
 
 
 def _check_root(root: Path) -> None:
@@ -59,19 +63,23 @@ def _check_root(root: Path) -> None:
         raise FileExistsError(f"{root} already exists and is not an empty directory; choose another --root.")
 
 
-def _add_episodes(dataset: LeRobotDataset, demos: LasaDemonstrations) -> None:
+def _add_episodes(dataset: LeRobotDataset, demos: LasaDemonstrations, images: bool) -> None:
     # The images are drawn from the float32 states, the values the environment observes, so they match its pictures.
     states = demos.positions.astype(np.float32)
     actions = np.concatenate([states[:, 1:], states[:, -1:]], axis=1)
     for episode_states, episode_actions in zip(states, actions, strict=True):
         for k, (state, action) in enumerate(zip(episode_states, episode_actions, strict=True)):
-            image = render_observation_image(episode_states[: k + 1], demos.manifold, demos.positions)
-            dataset.add_frame({OBS_STATE: state, ACTION: action, OBS_IMAGE: image, "task": demos.task})
+            frame = {OBS_STATE: state, ACTION: action, "task": demos.task}
+            if images:
+                frame[OBS_IMAGE] = render_observation_image(episode_states[: k + 1], demos.manifold, demos.positions)
+            dataset.add_frame(frame)
         dataset.save_episode()
 
 
-def convert_lasa(shape: str, manifold: str, root: str | Path, repo_id: str | None = None) -> Path:
+def convert_lasa(shape: str, manifold: str, root: str | Path, repo_id: str | None = None, images: bool = True) -> Path:
     """Write the LeRobotDataset of `shape` on `manifold` to `root` and return `root`.
+
+    `images=False` leaves out `observation.image`.
 
     The dataset is written to a temporary directory next to `root` and renamed at the end, so a failure leaves
     nothing behind.
@@ -91,12 +99,12 @@ def convert_lasa(shape: str, manifold: str, root: str | Path, repo_id: str | Non
         dataset = LeRobotDataset.create(
             repo_id or default_repo_id(shape, manifold),
             fps=demos.fps,
-            features=dataset_features(manifold),
+            features=dataset_features(manifold, images),
             root=staging,
             use_videos=False,
         )
         try:
-            _add_episodes(dataset, demos)
+            _add_episodes(dataset, demos, images)
         finally:
             # Also on failure: the writer flushes its buffers when finalized or garbage-collected, which would
             # recreate files in a directory already removed.
@@ -119,11 +127,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--manifold", required=True, choices=MANIFOLDS, help="positions on the plane or the sphere")
     parser.add_argument("--root", required=True, type=Path, help="new (or empty) directory for the dataset")
     parser.add_argument("--repo-id", help="dataset label (default: lasa/<shape>_<manifold>); nothing is pushed")
+    parser.add_argument(
+        "--no-images",
+        dest="images",
+        action="store_false",
+        help="leave out observation.image (state-based policies train faster without it)",
+    )
     args = parser.parse_args(argv)
     datasets.disable_progress_bars()  # one bar per episode from LeRobot's PNG embedding, noise on a terminal
     start = time.perf_counter()
     try:
-        root = convert_lasa(args.shape, args.manifold, args.root, args.repo_id)
+        root = convert_lasa(args.shape, args.manifold, args.root, args.repo_id, args.images)
     except FileExistsError as error:
         parser.error(str(error))
     print(
