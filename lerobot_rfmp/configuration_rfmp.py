@@ -83,11 +83,11 @@ class RFMPConfig(PreTrainedConfig):
     context_window: int = 50
 
     # Training signal per loaded sample.
-    references_per_sample: int = 16
-    samples_per_reference: int = 4
+    references_per_sample: int = 100
+    samples_per_reference: int = 2
     hold_final_action: bool = True
-    references_past_end: int = 16
-    state_noise_std: float = 0.0
+    references_past_end: int = 50
+    state_noise_std: float = 0.06
 
     # Vector field.
     hidden_dim: int = 64

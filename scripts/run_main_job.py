@@ -1,0 +1,223 @@
+"""The main job: convert LASA Sshape on R^2 and S^2, train RFMP on each with `lerobot-train`, evaluate each with
+`lerobot-eval` (from the 7 demonstration starts and from 20 random starts), then write a PNG of the rollouts over the
+demonstrations and the metrics (JSON and a Markdown table).
+
+Usage: `python scripts/run_main_job.py --output-dir outputs/main` (what `make main` runs). Each step is skipped when
+its output exists, so an interrupted run resumes; `--fresh` starts over.
+"""
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+SHAPE = "Sshape"
+MANIFOLDS = ("euclidean", "sphere")
+RANDOM_STARTS = 20
+
+
+def run(command: list[str], log: Path) -> float:
+    """Run a CLI command with its output in `log`; return its wall time. Exits with the log's tail on failure."""
+    print(f"$ {' '.join(command)}", flush=True)
+    start = time.perf_counter()
+    with log.open("w") as out:
+        result = subprocess.run(
+            command, stdout=out, stderr=subprocess.STDOUT, env=os.environ | {"PYTHONUNBUFFERED": "1"}
+        )
+    if result.returncode != 0:
+        sys.exit(
+            f"Command failed ({result.returncode}); last lines of {log}:\n"
+            + "".join(log.read_text().splitlines(True)[-30:])
+        )
+    return time.perf_counter() - start
+
+
+def train_and_evaluate(manifold: str, output_dir: Path, data_dir: Path) -> dict:
+    logs = output_dir / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    dataset = data_dir / f"lasa_{SHAPE.lower()}_{manifold}"
+    train_dir = output_dir / f"train_{manifold}"
+    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
+    timings = {}
+    if not dataset.exists():
+        timings["convert_s"] = run(
+            [
+                "lerobot-rfmp-convert-lasa",
+                "--shape",
+                SHAPE,
+                "--manifold",
+                manifold,
+                "--root",
+                str(dataset),
+                "--no-images",
+            ],
+            logs / f"convert_{manifold}.log",
+        )
+    if not checkpoint.exists():
+        shutil.rmtree(train_dir, ignore_errors=True)
+        timings["train_s"] = run(
+            [
+                "lerobot-train",
+                f"--config_path={REPO / 'configs' / f'rfmp_lasa_{SHAPE.lower()}_{manifold}.json'}",
+                f"--dataset.root={dataset}",
+                f"--output_dir={train_dir}",
+            ],
+            logs / f"train_{manifold}.log",
+        )
+    results = {"timings": timings, "checkpoint": str(checkpoint)}
+    for start, n_episodes in (("demo", 7), ("random", RANDOM_STARTS)):
+        eval_dir = output_dir / f"eval_{manifold}_{start}"
+        if not (eval_dir / "eval_info.json").exists():
+            shutil.rmtree(eval_dir, ignore_errors=True)
+            timings[f"eval_{start}_s"] = run(
+                [
+                    "lerobot-eval",
+                    f"--policy.path={checkpoint}",
+                    "--env.type=lasa",
+                    f"--env.task={SHAPE}",
+                    f"--env.manifold={manifold}",
+                    f"--env.start={start}",
+                    f"--eval.n_episodes={n_episodes}",
+                    f"--eval.batch_size={min(n_episodes, 10)}",
+                    "--eval.use_async_envs=false",
+                    "--policy.device=cpu",
+                    "--seed=0",
+                    f"--output_dir={eval_dir}",
+                ],
+                logs / f"eval_{manifold}_{start}.log",
+            )
+        info = json.loads((eval_dir / "eval_info.json").read_text())
+        results[f"pc_success_{start}"] = info["overall"]["pc_success"]
+    results["rollouts"] = measure_rollouts(checkpoint, manifold)
+    return results
+
+
+def measure_rollouts(checkpoint: Path, manifold: str) -> dict:
+    """Closed-loop rollouts of the checkpoint in the LASA env: paths, DTW distances and `select_action` times."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    from lerobot.envs.utils import preprocess_observation
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from lerobot_rfmp.envs import LASA_GYM_ID
+    from lerobot_rfmp.modeling_rfmp import RFMPPolicy
+
+    policy = RFMPPolicy.from_pretrained(checkpoint).eval()
+    preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
+    out = {}
+    for start, n_episodes in (("demo", 7), ("random", RANDOM_STARTS)):
+        env = gym.make(LASA_GYM_ID, shape=SHAPE, manifold=manifold, start=start)
+        paths, dtw, success, action_s = [], [], [], []
+        for episode in range(n_episodes):
+            observation, _ = env.reset(seed=episode)
+            policy.reset()
+            path = [observation["agent_pos"]]
+            torch.manual_seed(episode)
+            while True:
+                batch = preprocessor(preprocess_observation({"agent_pos": observation["agent_pos"][None]}))
+                tic = time.perf_counter()
+                with torch.inference_mode():
+                    action = policy.select_action(batch)
+                action_s.append(time.perf_counter() - tic)
+                observation, _, terminated, truncated, info = env.step(postprocessor(action)[0].numpy())
+                path.append(observation["agent_pos"])
+                if terminated or truncated:
+                    break
+            paths.append(np.array(path).tolist())
+            dtw.append(info["dtw_distance"])
+            success.append(bool(info["is_success"]))
+        out[start] = {
+            "paths": paths,
+            "dtw_mean": float(np.mean(dtw)),
+            "dtw_median": float(np.median(dtw)),
+            "pc_success": 100 * float(np.mean(success)),
+            "select_action_ms_mean": 1e3 * float(np.mean(action_s)),
+        }
+    return out
+
+
+def plot(results: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from lerobot_rfmp.lasa import load_demonstrations
+
+    fig = plt.figure(figsize=(11, 5.2))
+    for i, manifold in enumerate(MANIFOLDS):
+        demos = load_demonstrations(SHAPE, manifold).positions
+        rollouts = results[manifold]["rollouts"]
+        ax = fig.add_subplot(1, 2, i + 1, **({"projection": "3d"} if manifold == "sphere" else {}))
+        if manifold == "sphere":
+            u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 40), np.linspace(0, np.pi / 2.2, 20))
+            ax.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.85", linewidth=0.4)
+            ax.view_init(elev=60, azim=-90)
+        for demo in demos:
+            ax.plot(*demo.T, color="black", linewidth=1.2)
+        for start, colour in (("random", "tab:orange"), ("demo", "tab:blue")):
+            for rollout in rollouts[start]["paths"]:
+                ax.plot(*np.array(rollout).T, color=colour, linewidth=0.9, alpha=0.85)
+        ax.set_title(
+            f"{SHAPE} on {'R^2 (mm)' if manifold == 'euclidean' else 'S^2'}: success "
+            f"{results[manifold]['pc_success_demo']:.0f}% (demo starts), {results[manifold]['pc_success_random']:.0f}% (random)",
+            fontsize=9,
+        )
+        if manifold == "euclidean":
+            ax.set_aspect("equal")
+    fig.text(
+        0.5,
+        0.02,
+        "black: demonstrations, blue: RFMP from the demonstrations' starts, orange: from random starts",
+        ha="center",
+    )
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+
+
+def markdown_table(results: dict) -> str:
+    lines = [
+        "| manifold | pc_success demo starts | pc_success random starts | DTWD median (demo starts) | train wall (s) | select_action (ms) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for manifold in MANIFOLDS:
+        r = results[manifold]
+        lines.append(
+            f"| {manifold} | {r['pc_success_demo']:.0f} | {r['pc_success_random']:.0f} | "
+            f"{r['rollouts']['demo']['dtw_median']:.2f} | {r['timings'].get('train_s', float('nan')):.0f} | "
+            f"{r['rollouts']['demo']['select_action_ms_mean']:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--output-dir", type=Path, default=Path("outputs/main"))
+    parser.add_argument("--data-dir", type=Path, default=Path("data"), help="where the converted datasets go")
+    parser.add_argument("--fresh", action="store_true", help="delete earlier outputs of this job first")
+    args = parser.parse_args()
+    if args.fresh:
+        shutil.rmtree(args.output_dir, ignore_errors=True)
+    args.output_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    results = {manifold: train_and_evaluate(manifold, args.output_dir, args.data_dir) for manifold in MANIFOLDS}
+    results["main_job_wall_s"] = time.perf_counter() - start
+    plot(results, args.output_dir / "rollouts.png")
+    summary = {k: v for k, v in results.items()}
+    (args.output_dir / "metrics.json").write_text(json.dumps(summary, indent=1))
+    table = markdown_table(results)
+    (args.output_dir / "metrics.md").write_text(table + "\n")
+    print(table)
+    print(
+        f"Wrote {args.output_dir / 'rollouts.png'} and {args.output_dir / 'metrics.json'} in {results['main_job_wall_s']:.0f} s."
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,140 @@
+"""The installed plugin through LeRobot's own command lines: discovery, `lerobot-train`, `lerobot-eval`, and the
+checkpoint loaded back in Python."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+ENV = os.environ | {"HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+BIN = Path(sys.executable).parent
+DIMS = {"euclidean": 2, "sphere": 3}
+
+
+def run(*command: str, cwd: Path | None = None) -> str:
+    result = subprocess.run(command, env=ENV, cwd=cwd, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, f"{' '.join(command)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-5000:]}"
+    return result.stdout + result.stderr
+
+
+def test_lerobot_discovers_the_installed_plugin():
+    code = (
+        "import sys\n"
+        "from lerobot.utils.import_utils import register_third_party_plugins\n"
+        "from lerobot.configs.policies import PreTrainedConfig\n"
+        "from lerobot.envs.configs import EnvConfig\n"
+        "assert 'rfmp' not in PreTrainedConfig.get_known_choices()\n"
+        "register_third_party_plugins()\n"
+        "assert 'lerobot_policy_rfmp' in sys.modules\n"
+        "assert 'rfmp' in PreTrainedConfig.get_known_choices()\n"
+        "assert 'lasa' in EnvConfig.get_known_choices()\n"
+        "from lerobot.policies.factory import get_policy_class\n"
+        "print(get_policy_class('rfmp').__name__)\n"
+    )
+    assert "RFMPPolicy" in run(sys.executable, "-c", code)
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("data")
+    for manifold in DIMS:
+        run(
+            str(BIN / "lerobot-rfmp-convert-lasa"),
+            "--shape",
+            "Sshape",
+            "--manifold",
+            manifold,
+            "--root",
+            str(root / manifold),
+            "--no-images",
+        )
+    return {manifold: root / manifold for manifold in DIMS}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("manifold", list(DIMS))
+def test_lerobot_train_then_lerobot_eval(manifold, datasets, tmp_path):
+    train_dir = tmp_path / "train"
+    run(
+        str(BIN / "lerobot-train"),
+        "--policy.type=rfmp",
+        f"--policy.manifold={manifold}",
+        f"--dataset.repo_id=lasa/sshape_{manifold}",
+        f"--dataset.root={datasets[manifold]}",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--policy.references_per_sample=16",
+        "--steps=20",
+        "--batch_size=4",
+        "--save_freq=20",
+        "--log_freq=10",
+        "--env_eval_freq=0",
+        "--num_workers=0",
+        "--wandb.enable=false",
+        f"--output_dir={train_dir}",
+    )
+    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
+    for name in (
+        "config.json",
+        "model.safetensors",
+        "train_config.json",
+        "policy_preprocessor.json",
+        "policy_postprocessor.json",
+    ):
+        assert (checkpoint / name).exists(), name
+    assert json.loads((checkpoint / "config.json").read_text())["manifold"] == manifold
+
+    eval_dir = tmp_path / "eval"
+    run(
+        str(BIN / "lerobot-eval"),
+        f"--policy.path={checkpoint}",
+        "--env.type=lasa",
+        f"--env.manifold={manifold}",
+        "--env.episode_length=60",
+        "--eval.n_episodes=2",
+        "--eval.batch_size=2",
+        "--eval.use_async_envs=false",
+        "--policy.device=cpu",
+        f"--output_dir={eval_dir}",
+    )
+    info = json.loads((eval_dir / "eval_info.json").read_text())
+    assert len(info["per_episode"]) == 2 and 0 <= info["overall"]["pc_success"] <= 100
+    assert list((eval_dir / "videos").rglob("*.mp4")), "lerobot-eval wrote no video"
+
+    assert_checkpoint_acts_like_lerobots_own_load(checkpoint, manifold)
+
+
+def assert_checkpoint_acts_like_lerobots_own_load(checkpoint: Path, manifold: str) -> None:
+    """The checkpoint loaded by `RFMPPolicy.from_pretrained` and by LeRobot's `make_policy` act identically."""
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.envs.utils import env_to_policy_features  # noqa: F401
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+    import lerobot_rfmp  # noqa: F401  (registers the policy for Python users)
+    from lerobot_rfmp.envs import LasaEnvConfig
+    from lerobot_rfmp.modeling_rfmp import RFMPPolicy
+
+    direct = RFMPPolicy.from_pretrained(checkpoint).eval()
+    config = PreTrainedConfig.from_pretrained(checkpoint)
+    config.pretrained_path = checkpoint
+    factory = make_policy(config, env_cfg=LasaEnvConfig(manifold=manifold)).eval()
+    preprocessor, postprocessor = make_pre_post_processors(config, pretrained_path=str(checkpoint))
+    state = (
+        torch.tensor([[-40.0, 30.0]])
+        if manifold == "euclidean"
+        else torch.nn.functional.normalize(torch.tensor([[0.3, 0.2, 1.0]]), dim=-1)
+    )
+    for step in range(6):
+        batch = preprocessor({"observation.state": state})
+        torch.manual_seed(step)
+        a = direct.select_action(batch)
+        torch.manual_seed(step)
+        b = factory.select_action(batch)
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+        state = postprocessor(a)
+    if manifold == "sphere":
+        torch.testing.assert_close(state.norm(dim=-1), torch.ones(1), atol=1e-5, rtol=0)
