@@ -12,6 +12,11 @@ One episode per demonstration, one frame per step (200):
 
 Usage: `lerobot-rfmp-convert-lasa --shape Sshape --manifold sphere --root data/lasa_sshape_sphere`, then train with
 `lerobot-train --dataset.repo_id=lasa/sshape_sphere --dataset.root=data/lasa_sshape_sphere ...`.
+
+With `--repo-id USER/NAME --push-to-hub` the converted dataset is also published with LeRobot's
+`LeRobotDataset.push_to_hub` (tagged with the codebase version, as LeRobot does), with a card that gives the
+source, the licence of the LASA data, the projection onto the sphere and the features. The repository id and the
+Hugging Face token are checked before converting.
 """
 
 import argparse
@@ -25,6 +30,7 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
 
+from lerobot_rfmp.hub import MissingHubTokenError, check_repo_id, check_token, lasa_dataset_card_kwargs
 from lerobot_rfmp.lasa import (
     AVAILABLE_SHAPES,
     MANIFOLDS,
@@ -117,6 +123,26 @@ def convert_lasa(shape: str, manifold: str, root: str | Path, repo_id: str | Non
     return root
 
 
+def push_to_hub(
+    root: str | Path, repo_id: str, shape: str, manifold: str, images: bool, private: bool | None = None
+) -> None:
+    """Publish the converted dataset at `root` as the Hub dataset `repo_id` with LeRobot's own dataset push.
+
+    Raises:
+        ValueError: if `repo_id` is not of the form USER/NAME.
+        MissingHubTokenError: if no Hugging Face token is configured.
+    """
+    check_repo_id(repo_id, "--repo-id")
+    check_token("convert without --push-to-hub")
+    dataset = LeRobotDataset(repo_id, root=root)
+    dataset.push_to_hub(
+        tags=["lasa", "handwriting", "rfmp", manifold],
+        license="other",
+        private=private,
+        **lasa_dataset_card_kwargs(shape, manifold, dataset.fps, images),
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="lerobot-rfmp-convert-lasa",
@@ -126,14 +152,31 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--shape", required=True, choices=AVAILABLE_SHAPES, metavar="NAME", help="LASA shape")
     parser.add_argument("--manifold", required=True, choices=MANIFOLDS, help="positions on the plane or the sphere")
     parser.add_argument("--root", required=True, type=Path, help="new (or empty) directory for the dataset")
-    parser.add_argument("--repo-id", help="dataset label (default: lasa/<shape>_<manifold>); nothing is pushed")
+    parser.add_argument(
+        "--repo-id", help="dataset id, USER/NAME to push (default label: lasa/<shape>_<manifold>, not pushed)"
+    )
     parser.add_argument(
         "--no-images",
         dest="images",
         action="store_false",
         help="leave out observation.image (state-based policies train faster without it)",
     )
+    parser.add_argument(
+        "--push-to-hub",
+        action="store_true",
+        help="publish the dataset on the Hugging Face Hub as --repo-id (needs a token: `hf auth login` or HF_TOKEN)",
+    )
+    parser.add_argument("--private", action="store_true", help="with --push-to-hub: create a private repository")
     args = parser.parse_args(argv)
+    if args.push_to_hub:
+        # Fail before the conversion, not after it.
+        try:
+            if args.repo_id is None:
+                raise ValueError("--push-to-hub needs --repo-id USER/NAME, the dataset repository to create.")
+            check_repo_id(args.repo_id, "--repo-id")
+            check_token("convert without --push-to-hub")
+        except (ValueError, MissingHubTokenError) as error:
+            parser.error(str(error))
     datasets.disable_progress_bars()  # one bar per episode from LeRobot's PNG embedding, noise on a terminal
     start = time.perf_counter()
     try:
@@ -143,6 +186,9 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"Wrote the LASA {args.shape} on the {args.manifold} manifold to {root} in {time.perf_counter() - start:.1f} s."
     )
+    if args.push_to_hub:
+        push_to_hub(root, args.repo_id, args.shape, args.manifold, args.images, private=args.private or None)
+        print(f"Pushed it to the Hugging Face Hub as the dataset {args.repo_id}.")
 
 
 if __name__ == "__main__":
