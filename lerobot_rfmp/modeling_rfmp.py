@@ -16,6 +16,7 @@ from .geometry.base_distributions import ManifoldBaseDistribution
 from .geometry.geodesic_path import GeodesicProbabilityPath
 from .geometry.manifolds import check_point_on_manifold, make_manifold
 from .geometry.ode_solvers import solve_flow
+from .hub import policy_model_card
 from .vector_field import MLPVectorField
 
 
@@ -122,6 +123,10 @@ class RFMPPolicy(PreTrainedPolicy):
         ok, reason = check_point_on_manifold(value, self.config.manifold, self.config.manifold_atol)
         if not ok:
             raise ValueError(f"'{key}' is not on the manifold '{self.config.manifold}': {reason}.")
+
+    def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):
+        """The Hub model card of this policy (see `lerobot_rfmp.hub.policy_model_card`); LeRobot's push calls it."""
+        return policy_model_card(self, dataset_repo_id, license, tags, cfg=cfg, dataset_meta=dataset_meta)
 
 
 def hold_after_episode_end(values: Tensor, is_pad: Tensor) -> tuple[Tensor, Tensor]:
