@@ -99,10 +99,11 @@ def check_token(alternative: str) -> None:
 def check_push_settings(config: Any) -> None:
     """Check a policy config's push settings before training, so a missing token fails now, not after training.
 
-    Does nothing unless `config.push_to_hub`. Raises ValueError for a malformed `repo_id` and
-    MissingHubTokenError without a token.
+    Does nothing unless `config.push_to_hub` and `config.repo_id` are set (`push_to_hub` defaults to True; without
+    a `repo_id` LeRobot's training config refuses to start by itself). Raises ValueError for a malformed `repo_id`
+    and MissingHubTokenError without a token.
     """
-    if not getattr(config, "push_to_hub", False):
+    if not getattr(config, "push_to_hub", False) or getattr(config, "repo_id", None) is None:
         return
     check_repo_id(config.repo_id, "--policy.repo_id")
     check_token("train without pushing: --policy.push_to_hub=false")
