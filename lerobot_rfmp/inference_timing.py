@@ -1,0 +1,128 @@
+"""Inference time per prediction step, measured the same way for any LeRobot policy.
+
+One prediction step is one call of `policy.predict_action_chunk`, the call `select_action` makes every
+`n_action_steps` environment steps; it includes whatever the policy does with the latest observation there (RFMP
+appends it to its history and encodes it; LeRobot's diffusion policy stacks its observation queues and encodes the
+images). The pre- and post-processors (normalization) are not timed: they are the same few tensor operations for
+every policy.
+"""
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import OBS_IMAGES
+from torch import Tensor
+
+
+@dataclass
+class InferenceTiming:
+    """Wall-clock milliseconds per `predict_action_chunk` call.
+
+    Args:
+        median_ms: Median over the timed calls.
+        p90_ms: 90th percentile (linear interpolation between order statistics, `numpy.percentile`).
+        mean_ms: Mean over the timed calls.
+        min_ms: Fastest timed call.
+        warmup: Untimed calls made before timing (after the history was filled).
+        repeats: Number of timed calls.
+        times_ms: Every timed call, in order.
+    """
+
+    median_ms: float
+    p90_ms: float
+    mean_ms: float
+    min_ms: float
+    warmup: int
+    repeats: int
+    times_ms: list[float] = field(repr=False)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def history_length(policy: PreTrainedPolicy) -> int:
+    """Observations a policy keeps before it predicts from a full history: `n_obs_steps` for LeRobot's policies, and
+    `context_window + 1` for RFMP (the reference frame and its context window)."""
+    config = policy.config
+    return max(int(getattr(config, "n_obs_steps", 1)), int(getattr(config, "context_window", 0)) + 1)
+
+
+def _chunk_input(policy: PreTrainedPolicy, observation: dict[str, Tensor]) -> dict[str, Tensor]:
+    """The batch `select_action` hands to `predict_action_chunk` when it replans."""
+    batch = dict(observation)
+    image_keys = list(getattr(policy.config, "image_features", None) or {})
+    if image_keys and OBS_IMAGES not in batch:
+        # LeRobot's policies with cameras (diffusion among them) stack the views under "observation.images" in
+        # `select_action` before they queue the observation and predict; pass the same batch.
+        batch[OBS_IMAGES] = torch.stack([batch[key] for key in image_keys], dim=-4)
+    return batch
+
+
+def _synchronize(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def time_action_chunks(
+    policy: PreTrainedPolicy,
+    observation: dict[str, Tensor],
+    warmup: int = 5,
+    repeats: int = 50,
+    min_repeats: int = 3,
+    max_seconds: float | None = None,
+) -> InferenceTiming:
+    """Time `policy.predict_action_chunk` at batch size 1 under `torch.inference_mode`.
+
+    The policy is put in eval mode and reset, then fed `history_length(policy)` frames with `select_action` so that
+    its observation history (queues) is full, as in the middle of an episode (this runs at least one prediction,
+    which warms up too). Then `warmup` untimed calls, then up
+    to `repeats` timed calls of `predict_action_chunk` (each one bracketed by `torch.cuda.synchronize` on CUDA). With
+    `max_seconds`, timing stops once the timed calls have taken that long in total and at least `min_repeats` were
+    made (for policies that take seconds per chunk).
+
+    observation: one frame as the policy's pre-processor delivers it, on the policy's device, batch size 1:
+        {"observation.state": (1, state_dim), "observation.image": (1, 3, H, W), ...}.
+    """
+    if warmup < 0 or repeats < 1 or not 1 <= min_repeats <= repeats:
+        raise ValueError(
+            f"Need warmup >= 0 and 1 <= min_repeats <= repeats. Got warmup={warmup}, repeats={repeats}, "
+            f"min_repeats={min_repeats}."
+        )
+    batch_sizes = {value.shape[0] for value in observation.values() if isinstance(value, Tensor)}
+    if batch_sizes != {1}:
+        raise ValueError(f"The observation must have batch size 1. Got batch sizes {sorted(batch_sizes)}.")
+    device = next(iter(observation.values())).device
+    policy.eval()
+    times_ms: list[float] = []
+    with torch.inference_mode():
+        policy.reset()
+        for _ in range(history_length(policy)):
+            policy.select_action(dict(observation))
+        batch = _chunk_input(policy, observation)
+        for _ in range(warmup):
+            policy.predict_action_chunk(dict(batch))
+        _synchronize(device)
+        total = 0.0
+        for _ in range(repeats):
+            call_batch = dict(batch)
+            start = time.perf_counter()
+            policy.predict_action_chunk(call_batch)
+            _synchronize(device)
+            elapsed = time.perf_counter() - start
+            times_ms.append(1000.0 * elapsed)
+            total += elapsed
+            if max_seconds is not None and total >= max_seconds and len(times_ms) >= min_repeats:
+                break
+    times = np.asarray(times_ms)
+    return InferenceTiming(
+        median_ms=float(np.median(times)),
+        p90_ms=float(np.percentile(times, 90)),
+        mean_ms=float(times.mean()),
+        min_ms=float(times.min()),
+        warmup=warmup,
+        repeats=len(times_ms),
+        times_ms=times_ms,
+    )
