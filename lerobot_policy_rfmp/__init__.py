@@ -1,3 +1,3 @@
 """Entry point LeRobot imports by distribution name; importing it registers RFMP and the LASA env."""
-import lerobot_rfmp  # noqa: F401
 
+import lerobot_rfmp  # noqa: F401

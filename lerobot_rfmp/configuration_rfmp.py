@@ -20,7 +20,10 @@ class RFMPConfig(PreTrainedConfig):
     field from a base sample (t = 0) to an action chunk (t = 1) and executes the first `n_action_steps` actions.
 
     Notes on the inputs and outputs:
-        - "observation.state" and "action" are required and live on `manifold`.
+        - "action" is required and lives on `manifold`; so does "observation.state" when the policy uses it.
+        - Either "observation.state" or at least one image feature ("observation.image...", (3, H, W)) is
+          required. Each image is encoded by a ResNet-18 trained end-to-end (visuomotor RFMP); the state is added
+          to the image features when the dataset has it and `use_state` is set.
         - Euclidean features are min-max normalized to [-1, 1]; sphere features are not normalized, since scaling
           each dimension would take them off the sphere.
 
@@ -44,6 +47,12 @@ class RFMPConfig(PreTrainedConfig):
         state_noise_std: Standard deviation of the noise added to the reference and context states in training
             (normalized units; along the manifold), so that the policy learns to steer back to the
             demonstrations from nearby states.
+        use_state: Condition on "observation.state" besides the images when the dataset has it (a policy without
+            images always uses the state).
+        image_feature_dim: Size of the features of one image (a linear layer after the keypoints).
+        spatial_softmax_num_keypoints: Number of spatial-softmax keypoints of the image encoder.
+        pretrained_backbone_weights: Path of a local torchvision ResNet-18 state dict to start the image encoder
+            from; None starts from random weights (nothing is downloaded).
         hidden_dim: Width of the MLP vector field.
         num_layers: Number of linear layers of the MLP vector field.
         euclidean_base_sigma: Standard deviation of the Gaussian base distribution on Euclidean factors (in
@@ -88,6 +97,12 @@ class RFMPConfig(PreTrainedConfig):
     hold_final_action: bool = True
     references_past_end: int = 50
     state_noise_std: float = 0.06
+
+    # Vision.
+    use_state: bool = True
+    image_feature_dim: int = 64
+    spatial_softmax_num_keypoints: int = 32
+    pretrained_backbone_weights: str | None = None
 
     # Vector field.
     hidden_dim: int = 64
@@ -175,16 +190,19 @@ class RFMPConfig(PreTrainedConfig):
 
     def validate_features(self) -> None:
         """Check the dataset's features against the config; raises ValueError naming the offending feature."""
-        if self.robot_state_feature is None:
+        if self.robot_state_feature is None and not self.image_features:
             raise ValueError(
-                "RFMP needs the state feature 'observation.state' among the input features. "
+                "RFMP needs the state feature 'observation.state' or an image feature among the input features. "
                 f"Got {sorted(self.input_features)}."
             )
         if self.action_feature is None:
             raise ValueError(
                 f"RFMP needs the feature 'action' among the output features. Got {sorted(self.output_features)}."
             )
-        for key, feature in (("observation.state", self.robot_state_feature), ("action", self.action_feature)):
+        vectors = [("action", self.action_feature)]
+        if self.robot_state_feature is not None:
+            vectors.append(("observation.state", self.robot_state_feature))
+        for key, feature in vectors:
             if len(feature.shape) != 1:
                 raise ValueError(f"`{key}` must be a vector; got shape {tuple(feature.shape)}.")
             try:
@@ -193,6 +211,12 @@ class RFMPConfig(PreTrainedConfig):
                 raise ValueError(
                     f"`{key}` of dimension {feature.shape[0]} does not fit the manifold: {error}"
                 ) from error
+        shapes = {tuple(feature.shape) for feature in self.image_features.values()}
+        for key, feature in self.image_features.items():
+            if len(feature.shape) != 3 or feature.shape[0] != 3:
+                raise ValueError(f"`{key}` must be a (3, height, width) image; got shape {tuple(feature.shape)}.")
+        if len(shapes) > 1:
+            raise ValueError(f"All image features must have the same shape. Got {sorted(shapes)}.")
 
     @property
     def observation_delta_indices(self) -> list:

@@ -16,8 +16,9 @@ from .geometry.base_distributions import ManifoldBaseDistribution
 from .geometry.geodesic_path import GeodesicProbabilityPath
 from .geometry.manifolds import check_point_on_manifold, make_manifold
 from .geometry.ode_solvers import solve_flow
-from .hub import policy_model_card
+from .hub import check_policy_config, check_push_settings, policy_model_card
 from .vector_field import MLPVectorField
+from .vision import ImageEncoder
 
 
 class RFMPPolicy(PreTrainedPolicy):
@@ -33,6 +34,7 @@ class RFMPPolicy(PreTrainedPolicy):
             dataset_stats: Unused: normalization is done by the processors. Accepted for LeRobot's factory.
             **kwargs: Further factory arguments (such as `dataset_meta`), unused.
         """
+        check_policy_config(config)
         super().__init__(config)
         config.validate_features()
         self.config = config
@@ -40,9 +42,14 @@ class RFMPPolicy(PreTrainedPolicy):
         # The averaged weights are saved with the checkpoint and used for every prediction.
         self.ema_model = copy.deepcopy(self.model).requires_grad_(False)
         self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
+        # Training draws come from a generator seeded by (training_seed, update count), not from the global RNG:
+        # a resumed run then draws exactly what the uninterrupted one would have.
+        self.register_buffer("training_seed", torch.randint(0, 2**62, (), dtype=torch.long))
         self.reset()
 
     def get_optim_params(self) -> dict:
+        # Called once at the start of every training run: fail before training, not at the final push.
+        check_push_settings(self.config)
         return self.model.parameters()
 
     def reset(self):
@@ -67,13 +74,22 @@ class RFMPPolicy(PreTrainedPolicy):
             "observation.state_is_pad": (B, context_window + references_per_sample),
             "action": (B, references_per_sample + horizon - 1, action_dim),
             "action_is_pad": (B, references_per_sample + horizon - 1),
+            "observation.image": (B, context_window + references_per_sample, 3, H, W), if the policy sees images,
         }
         """
-        for key in (OBS_STATE, ACTION):
+        for key in (*self.model.observation_keys, ACTION):
             if key not in batch:
                 raise ValueError(f"The batch has no '{key}' feature, which RFMP needs. Got keys {sorted(batch)}.")
-            self._check_on_manifold(key, batch[key])
-        loss = self.model.compute_loss(batch)
+        for key in (OBS_STATE, ACTION):
+            if key in batch and (key == ACTION or self.model.uses_state):
+                self._check_on_manifold(key, batch[key])
+        for key in self.config.image_features:
+            self._check_image(key, batch[key], leading_dims=2)
+        device = batch[ACTION].device
+        generator = torch.Generator(device=device).manual_seed(
+            (self.training_seed.item() + 1_000_003 * self.ema_updates.item()) % 2**63
+        )
+        loss = self.model.compute_loss(batch, generator=generator)
         return loss, {"flow_matching_loss": loss.item()}
 
     @torch.no_grad()
@@ -86,8 +102,8 @@ class RFMPPolicy(PreTrainedPolicy):
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
         """The next action (B, action_dim); replans every `n_action_steps` calls.
 
-        batch: {"observation.state": (B, state_dim)}, one frame per call, the same environments in every call
-        until `reset()`.
+        batch: {"observation.state": (B, state_dim), and/or "observation.image": (B, 3, H, W)}, one frame per
+        call, the same environments in every call until `reset()`. Each frame is encoded once and kept.
         """
         self._observe(batch)
         if not self._action_queue:
@@ -96,16 +112,21 @@ class RFMPPolicy(PreTrainedPolicy):
         return self._action_queue.popleft()
 
     def _observe(self, batch: dict[str, Tensor]) -> None:
-        if OBS_STATE not in batch:
-            raise ValueError(f"The observation has no '{OBS_STATE}' feature, which RFMP needs. Got {sorted(batch)}.")
-        state = batch[OBS_STATE]
-        expected = self.config.robot_state_feature.shape[0]
-        if state.ndim != 2 or state.shape[-1] != expected:
-            raise ValueError(f"'{OBS_STATE}' must have shape (batch, {expected}). Got {tuple(state.shape)}.")
-        self._check_on_manifold(OBS_STATE, state)
-        if self._history and self._history[-1].shape[0] != state.shape[0]:
+        for key in self.model.observation_keys:
+            if key not in batch:
+                raise ValueError(f"The observation has no '{key}' feature, which RFMP needs. Got {sorted(batch)}.")
+        if self.model.uses_state:
+            state = batch[OBS_STATE]
+            expected = self.config.robot_state_feature.shape[0]
+            if state.ndim != 2 or state.shape[-1] != expected:
+                raise ValueError(f"'{OBS_STATE}' must have shape (batch, {expected}). Got {tuple(state.shape)}.")
+            self._check_on_manifold(OBS_STATE, state)
+        for key in self.config.image_features:
+            self._check_image(key, batch[key], leading_dims=1)
+        batch_size = batch[self.model.observation_keys[0]].shape[0]
+        if self._history and self._history[-1].shape[0] != batch_size:
             raise ValueError(
-                f"The batch size changed from {self._history[-1].shape[0]} to {state.shape[0]} without reset()."
+                f"The batch size changed from {self._history[-1].shape[0]} to {batch_size} without reset()."
             )
         self._history.append(self.ema_model.encode_observations(batch))
 
@@ -118,6 +139,14 @@ class RFMPPolicy(PreTrainedPolicy):
         )
         context = history[torch.arange(batch_size, device=history.device), num_previous - gap]
         return self.ema_model.generate_actions(reference, context, gap, noise=noise)
+
+    def _check_image(self, key: str, value: Tensor, leading_dims: int) -> None:
+        expected = tuple(self.config.image_features[key].shape)
+        if value.ndim != leading_dims + 3 or tuple(value.shape[-3:]) != expected:
+            dims = "(batch, " + ("time, " if leading_dims == 2 else "") + ", ".join(map(str, expected)) + ")"
+            raise ValueError(f"'{key}' must have shape {dims}. Got {tuple(value.shape)}.")
+        if not torch.isfinite(value).all():
+            raise ValueError(f"'{key}' contains NaN or infinite values.")
 
     def _check_on_manifold(self, key: str, value: Tensor) -> None:
         ok, reason = check_point_on_manifold(value, self.config.manifold, self.config.manifold_atol)
@@ -144,13 +173,13 @@ def hold_after_episode_end(values: Tensor, is_pad: Tensor) -> tuple[Tensor, Tens
     return torch.where(after_end, values.gather(1, index), values), num_before_start
 
 
-def sample_context_gap(num_previous: Tensor, context_window: int) -> Tensor:
+def sample_context_gap(num_previous: Tensor, context_window: int, generator: torch.Generator | None = None) -> Tensor:
     """Gaps tau - c, uniform in {1, ..., min(context_window, num_previous)}; 0 where there is no previous frame.
 
     num_previous: integer tensor (...,) of the frames available before each reference frame.
     """
     limit = num_previous.clamp(max=context_window)
-    u = torch.rand(limit.shape, device=limit.device)
+    u = torch.rand(limit.shape, device=limit.device, generator=generator)
     return torch.where(limit > 0, (u * limit).long().clamp(max=limit - 1) + 1, torch.zeros_like(limit)).long()
 
 
@@ -166,7 +195,21 @@ class RFMPModel(nn.Module):
         self.base_distribution = ManifoldBaseDistribution(
             config.manifold, self.action_dim, config.euclidean_base_sigma, config.sphere_base_sigma
         )
-        self.feature_dim = config.robot_state_feature.shape[0]
+        # A frame's features: the image features of each camera, then the state when it is used.
+        self.uses_state = config.robot_state_feature is not None and (config.use_state or not config.image_features)
+        self.image_keys = list(config.image_features)
+        self.observation_keys = self.image_keys + ([OBS_STATE] if self.uses_state else [])
+        self.image_encoder = None
+        if self.image_keys:
+            self.image_encoder = ImageEncoder(
+                tuple(config.image_features[self.image_keys[0]].shape),
+                config.spatial_softmax_num_keypoints,
+                config.image_feature_dim,
+                config.pretrained_backbone_weights,
+            )
+        self.feature_dim = len(self.image_keys) * config.image_feature_dim + (
+            config.robot_state_feature.shape[0] if self.uses_state else 0
+        )
         self.vector_field = MLPVectorField(
             state_dim=config.horizon * self.action_dim,
             condition_dim=2 * self.feature_dim + 1,
@@ -174,15 +217,22 @@ class RFMPModel(nn.Module):
             num_layers=config.num_layers,
         )
 
-    def encode_observations(self, batch: dict[str, Tensor]) -> Tensor:
-        """Observation features (..., F) of each frame: the (normalized) state."""
-        return batch[OBS_STATE]
+    def encode_observations(
+        self, frames: dict[str, Tensor], perturb: bool = False, generator: torch.Generator | None = None
+    ) -> Tensor:
+        """Features (..., F) of frames given as {key: (..., *feature_shape)}; `perturb` adds the state noise."""
+        parts = [self.image_encoder(frames[key]) for key in self.image_keys]
+        if self.uses_state:
+            parts.append(self.perturb_states(frames[OBS_STATE], generator) if perturb else frames[OBS_STATE])
+        leading = torch.broadcast_shapes(*(part.shape[:-1] for part in parts))
+        return torch.cat([part.expand(*leading, part.shape[-1]) for part in parts], dim=-1)
 
-    def perturb_states(self, states: Tensor) -> Tensor:
+    def perturb_states(self, states: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """Observed states moved by `state_noise_std` along the manifold, so the policy learns to steer back."""
         if self.config.state_noise_std == 0:
             return states
-        noise = self.manifold.proju(states, self.config.state_noise_std * torch.randn_like(states))
+        noise = torch.randn(states.shape, device=states.device, dtype=states.dtype, generator=generator)
+        noise = self.manifold.proju(states, self.config.state_noise_std * noise)
         return self.manifold.expmap(states, noise)
 
     def velocity(self, x: Tensor, t: Tensor, reference: Tensor, context: Tensor, gap: Tensor) -> Tensor:
@@ -191,26 +241,41 @@ class RFMPModel(nn.Module):
         raw = self.vector_field(x.flatten(1), t.unsqueeze(-1), condition).view_as(x)
         return self.manifold.proju(x, raw)
 
-    def compute_loss(self, batch: dict[str, Tensor]) -> Tensor:
+    def compute_loss(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> Tensor:
         """Riemannian CFM loss, averaged over the valid (reference, draw, chunk step) entries."""
         cfg = self.config
-        features = self.encode_observations(batch)  # (B, W + R, F)
-        obs_pad = batch[f"{OBS_STATE}_is_pad"]
+        obs_pad = batch[f"{self.observation_keys[0]}_is_pad"]
         actions, action_pad = batch[ACTION], batch[f"{ACTION}_is_pad"]
-        batch_size, num_refs, num_draws = features.shape[0], cfg.references_per_sample, cfg.samples_per_reference
-        device = features.device
+        batch_size, num_refs, num_draws = obs_pad.shape[0], cfg.references_per_sample, cfg.samples_per_reference
+        device = obs_pad.device
 
-        features, num_before_start = hold_after_episode_end(features, obs_pad)
+        frames = {}
+        for key in self.observation_keys:
+            frames[key], num_before_start = hold_after_episode_end(batch[key], obs_pad)
         actions, _ = hold_after_episode_end(actions, action_pad)
 
         # Reference j sits at window position W + j and needs a frame inside the episode or after its end.
         positions = cfg.context_window + torch.arange(num_refs, device=device)
         ref_valid = positions.unsqueeze(0) >= num_before_start  # (B, R)
         num_previous = (positions.unsqueeze(0) - num_before_start).clamp(min=0)  # (B, R)
-        gap = sample_context_gap(num_previous.unsqueeze(-1).expand(-1, -1, num_draws), cfg.context_window)
+        gap = sample_context_gap(num_previous.unsqueeze(-1).expand(-1, -1, num_draws), cfg.context_window, generator)
         batch_index = torch.arange(batch_size, device=device).view(-1, 1, 1)
-        context = self.perturb_states(features[batch_index, positions.view(1, -1, 1) - gap])  # (B, R, K, F)
-        reference = self.perturb_states(features[:, positions].unsqueeze(2).expand_as(context))
+        # Only the frames in use are encoded; each draw gets its own state noise.
+        context = self.encode_observations(
+            {key: value[batch_index, positions.view(1, -1, 1) - gap] for key, value in frames.items()},
+            perturb=True,
+            generator=generator,
+        )  # (B, R, K, F)
+        reference = self.encode_observations(
+            {
+                key: value[:, positions].unsqueeze(2).expand(-1, -1, num_draws, *value.shape[2:])
+                if key == OBS_STATE
+                else value[:, positions].unsqueeze(2)
+                for key, value in frames.items()
+            },
+            perturb=True,
+            generator=generator,
+        ).expand_as(context)
 
         # The chunk of reference j is actions[j : j + horizon].
         x1 = actions.unfold(1, cfg.horizon, 1).transpose(-1, -2)  # (B, R, T_a, D)
@@ -222,8 +287,10 @@ class RFMPModel(nn.Module):
 
         num_samples = x1.shape[0]
         # One base draw per chunk, copied into every slot (paper, Sec. III-A).
-        x0 = self.base_distribution.sample((num_samples, 1), device=device, dtype=x1.dtype).expand_as(x1)
-        t = torch.rand(num_samples, device=device, dtype=x1.dtype)
+        x0 = self.base_distribution.sample(
+            (num_samples, 1), generator=generator, device=device, dtype=x1.dtype
+        ).expand_as(x1)
+        t = torch.rand(num_samples, device=device, dtype=x1.dtype, generator=generator)
         xt, ut = self.path.sample_location_and_conditional_flow(x0, x1, t.view(-1, 1))
         vt = self.velocity(
             xt, t, reference.reshape(num_samples, -1), context.reshape(num_samples, -1), gap.reshape(num_samples)

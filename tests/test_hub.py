@@ -94,11 +94,6 @@ def test_check_policy_config_names_the_other_type():
     hub.check_policy_config(RFMPConfig())
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="RFMPPolicy.__init__ does not call lerobot_rfmp.hub.check_policy_config yet: loading an ACT checkpoint "
-    "fails in ACTConfig.validate_features, with a message about images that does not name the policy type",
-)
 def test_loading_a_checkpoint_of_another_policy_type_says_so(tmp_path):
     from lerobot.configs import FeatureType, PolicyFeature
     from lerobot.policies.act.configuration_act import ACTConfig

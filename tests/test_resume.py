@@ -1,12 +1,12 @@
 """`lerobot-train --resume=true` continues an RFMP run: the EMA weights, their update count and the optimizer state
 come back, and the resumed run should end where the uninterrupted one does (fixed seed).
 
-It does not yet, by one random draw: LeRobot restores the global torch RNG from the checkpoint before it creates the
-DataLoader iterator, and creating an iterator draws one number from the global generator (the workers' base seed,
-drawn even with `num_workers=0`); the uninterrupted run drew it at step 0. RFMP draws its flow times, base samples
-and context gaps from the global generator, so every draw after the resume is shifted by one. With the iterator's
-draw kept off the global generator, the resumed run is exact, which shows that everything the checkpoint holds comes
-back.
+LeRobot restores the global torch RNG from the checkpoint before it creates the DataLoader iterator, and creating an
+iterator draws one number from the global generator (the workers' base seed, drawn even with `num_workers=0`); the
+uninterrupted run drew it at step 0. RFMP therefore takes its training draws (flow times, base samples, context gaps,
+state noise) from a generator of its own, seeded by a saved seed and the update count, and the resumed run is exact.
+With the iterator's draw kept off the global generator, even the global generator's state matches, which shows that
+everything the checkpoint holds comes back.
 
 Both runs are LeRobot's real training loop (`lerobot.scripts.lerobot_train.train`, parsing `sys.argv` as the CLI
 does), in this process: a subprocess would spend most of its time importing.
@@ -85,7 +85,7 @@ def _train_and_resume(tmp_path: Path, monkeypatch) -> tuple[Path, Path]:
     return _checkpoint(uninterrupted, STEPS), _checkpoint(resumed, STEPS)
 
 
-def _assert_same_run(reference: Path, final: Path) -> None:
+def _assert_same_run(reference: Path, final: Path, same_global_rng: bool = True) -> None:
     weights = load_file(str(final / "pretrained_model" / "model.safetensors"))
     assert int(weights["ema_updates"]) == STEPS, "the EMA update count continues from the checkpoint"
     trained = {key.removeprefix("model."): value for key, value in weights.items() if key.startswith("model.")}
@@ -95,9 +95,10 @@ def _assert_same_run(reference: Path, final: Path) -> None:
     # Same trained weights, EMA weights and update count, same optimizer moments and step, same RNG state.
     for name in ("pretrained_model/model.safetensors", "training_state/optimizer_state.safetensors"):
         _assert_same_tensors(reference / name, final / name)
-    _assert_same_tensors(
-        reference / "training_state/rng_state.safetensors", final / "training_state/rng_state.safetensors"
-    )
+    if same_global_rng:
+        _assert_same_tensors(
+            reference / "training_state/rng_state.safetensors", final / "training_state/rng_state.safetensors"
+        )
 
 
 @pytest.mark.slow
@@ -116,11 +117,7 @@ def test_resume_restores_ema_optimizer_and_rng_exactly(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="the resumed run's random draws are shifted by the DataLoader iterator's seed draw (see the module "
-    "docstring); RFMP needs a generator of its own, saved with the checkpoint or derived from the step",
-)
 def test_resumed_run_continues_the_uninterrupted_one(tmp_path, monkeypatch):
-    _assert_same_run(*_train_and_resume(tmp_path, monkeypatch))
+    """RFMP's training draws come from its own generator, seeded by the update count, so the DataLoader's extra
+    draw from the global generator at resume changes nothing but the global generator's state."""
+    _assert_same_run(*_train_and_resume(tmp_path, monkeypatch), same_global_rng=False)

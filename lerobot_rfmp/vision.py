@@ -1,0 +1,72 @@
+"""The image encoder of visuomotor RFMP: a ResNet-18 trunk with GroupNorm and spatial-softmax keypoints.
+
+As in Diffusion Policy (Chi et al., 2023) and the RFMP paper: torchvision's ResNet-18 without its global average
+pooling and classifier, BatchNorm replaced by GroupNorm (about 16 channels a group, since small batches of highly
+correlated frames make batch statistics unreliable), and spatial-softmax keypoints (Levine et al., 2016) as the
+pooling, trained end-to-end with the vector field. No weights are downloaded: the trunk starts from random weights
+or from a local torchvision ResNet-18 state dict.
+"""
+
+from pathlib import Path
+
+import torch
+import torchvision
+from torch import Tensor, nn
+
+
+class SpatialSoftmax(nn.Module):
+    """Expected image coordinates of learned keypoints: (N, C, H, W) -> (N, num_keypoints, 2), in [-1, 1]."""
+
+    def __init__(self, in_channels: int, num_keypoints: int, height: int, width: int):
+        super().__init__()
+        self.keypoint_logits = nn.Conv2d(in_channels, num_keypoints, kernel_size=1)
+        ys, xs = torch.meshgrid(torch.linspace(-1, 1, height), torch.linspace(-1, 1, width), indexing="ij")
+        self.register_buffer("grid", torch.stack([xs.flatten(), ys.flatten()], dim=-1), persistent=False)  # (HW, 2)
+
+    def forward(self, features: Tensor) -> Tensor:
+        attention = self.keypoint_logits(features).flatten(2).softmax(dim=-1)  # (N, K, HW)
+        return attention @ self.grid
+
+
+def _group_norm(num_channels: int) -> nn.GroupNorm:
+    return nn.GroupNorm(num_groups=max(1, num_channels // 16), num_channels=num_channels)
+
+
+class ImageEncoder(nn.Module):
+    """Frames (..., 3, H, W) in [0, 1] -> features (..., feature_dim).
+
+    Args:
+        image_shape: (3, H, W) of the input frames.
+        num_keypoints: Number of spatial-softmax keypoints.
+        feature_dim: Size of the output features (a linear layer and ReLU after the keypoints).
+        pretrained_weights: Optional path of a local torchvision ResNet-18 state dict; its BatchNorm entries are
+            skipped, since the trunk has GroupNorm instead.
+    """
+
+    def __init__(
+        self,
+        image_shape: tuple[int, int, int],
+        num_keypoints: int,
+        feature_dim: int,
+        pretrained_weights: str | Path | None = None,
+    ):
+        super().__init__()
+        resnet = torchvision.models.resnet18(weights=None, norm_layer=_group_norm)
+        if pretrained_weights is not None:
+            state = torch.load(pretrained_weights, map_location="cpu", weights_only=True)
+            own = resnet.state_dict()
+            compatible = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
+            if not any(k.startswith("conv1") for k in compatible):
+                raise ValueError(f"{pretrained_weights} holds no ResNet-18 weights (no 'conv1' entry).")
+            resnet.load_state_dict(compatible, strict=False)
+        self.trunk = nn.Sequential(*list(resnet.children())[:-2])  # without avgpool and fc
+        with torch.no_grad():
+            _, channels, height, width = self.trunk(torch.zeros(1, *image_shape)).shape
+        self.pool = SpatialSoftmax(channels, num_keypoints, height, width)
+        self.head = nn.Sequential(nn.Linear(2 * num_keypoints, feature_dim), nn.ReLU())
+        self.image_shape = tuple(image_shape)
+
+    def forward(self, images: Tensor) -> Tensor:
+        leading = images.shape[:-3]
+        keypoints = self.pool(self.trunk(images.reshape(-1, *self.image_shape)))
+        return self.head(keypoints.flatten(1)).view(*leading, -1)

@@ -1,0 +1,131 @@
+"""Visuomotor RFMP: the ResNet-18 encoder, image conditioning, and the errors for bad images."""
+
+import pytest
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from torch import nn
+
+from lerobot_rfmp.configuration_rfmp import RFMPConfig
+from lerobot_rfmp.modeling_rfmp import RFMPPolicy
+from lerobot_rfmp.vision import ImageEncoder, SpatialSoftmax
+
+IMAGE = (3, 48, 48)
+
+
+def visuomotor_config(with_state=True, **kwargs) -> RFMPConfig:
+    inputs = {"observation.image": PolicyFeature(FeatureType.VISUAL, IMAGE)}
+    if with_state:
+        inputs["observation.state"] = PolicyFeature(FeatureType.STATE, (3,))
+    return RFMPConfig(
+        manifold="sphere",
+        device="cpu",
+        input_features=inputs,
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (3,))},
+        references_per_sample=2,
+        context_window=6,
+        references_past_end=2,
+        **kwargs,
+    )
+
+
+def visuomotor_batch(config: RFMPConfig, batch_size=2) -> dict[str, torch.Tensor]:
+    num_obs, num_actions = len(config.observation_delta_indices), len(config.action_delta_indices)
+    sphere = lambda *shape: torch.nn.functional.normalize(torch.randn(*shape, 3), dim=-1)
+    return {
+        "observation.image": torch.rand(batch_size, num_obs, *IMAGE),
+        "observation.image_is_pad": torch.zeros(batch_size, num_obs, dtype=torch.bool),
+        "observation.state": sphere(batch_size, num_obs),
+        "observation.state_is_pad": torch.zeros(batch_size, num_obs, dtype=torch.bool),
+        "action": sphere(batch_size, num_actions),
+        "action_is_pad": torch.zeros(batch_size, num_actions, dtype=torch.bool),
+    }
+
+
+def test_encoder_is_a_resnet18_with_group_norm_and_spatial_softmax():
+    encoder = ImageEncoder(IMAGE, num_keypoints=16, feature_dim=32)
+    modules = list(encoder.modules())
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in modules)
+    assert sum(isinstance(m, nn.GroupNorm) for m in modules) == 20  # ResNet-18's 20 normalization layers
+    assert isinstance(encoder.pool, SpatialSoftmax)
+    assert not any(isinstance(m, (nn.AdaptiveAvgPool2d, nn.AvgPool2d)) for m in modules)
+    assert encoder(torch.rand(2, 5, *IMAGE)).shape == (2, 5, 32)
+
+
+def test_spatial_softmax_finds_a_bright_spot():
+    pool = SpatialSoftmax(in_channels=1, num_keypoints=1, height=5, width=5)
+    with torch.no_grad():
+        pool.keypoint_logits.weight.fill_(50.0)
+        pool.keypoint_logits.bias.zero_()
+    features = torch.zeros(1, 1, 5, 5)
+    features[0, 0, 1, 4] = 1.0  # row 1 (y = -0.5), column 4 (x = 1)
+    torch.testing.assert_close(pool(features)[0, 0], torch.tensor([1.0, -0.5]), atol=1e-4, rtol=0)
+
+
+def test_local_pretrained_weights_are_loaded(tmp_path):
+    import torchvision
+
+    resnet = torchvision.models.resnet18(weights=None)
+    torch.save(resnet.state_dict(), tmp_path / "resnet18.pth")
+    encoder = ImageEncoder(IMAGE, 16, 32, pretrained_weights=tmp_path / "resnet18.pth")
+    torch.testing.assert_close(encoder.trunk[0].weight, resnet.conv1.weight)
+    torch.save({"something": torch.zeros(1)}, tmp_path / "other.pth")
+    with pytest.raises(ValueError, match="no ResNet-18 weights"):
+        ImageEncoder(IMAGE, 16, 32, pretrained_weights=tmp_path / "other.pth")
+
+
+@pytest.mark.parametrize("with_state", [True, False])
+def test_visuomotor_training_and_inference(with_state):
+    config = visuomotor_config(with_state=with_state, use_state=with_state)
+    policy = RFMPPolicy(config)
+    assert policy.model.uses_state is with_state
+    loss, _ = policy.forward(visuomotor_batch(config))
+    loss.backward()
+    assert torch.isfinite(loss)
+    assert policy.model.image_encoder.trunk[0].weight.grad is not None  # trained end to end
+    policy.eval()
+    frame = {"observation.image": torch.rand(2, *IMAGE), "observation.state": visuomotor_batch(config)["action"][:, 0]}
+    for _ in range(5):
+        action = policy.select_action(frame)
+    assert action.shape == (2, 3)
+    torch.testing.assert_close(action.norm(dim=-1), torch.ones(2), atol=1e-5, rtol=0)
+
+
+def test_each_frame_is_encoded_once_at_inference():
+    policy = RFMPPolicy(visuomotor_config()).eval()
+    calls = []
+    policy.ema_model.image_encoder.register_forward_hook(lambda *args: calls.append(args[1][0].shape[0]))
+    frame = {"observation.image": torch.rand(1, *IMAGE), "observation.state": torch.tensor([[0.0, 0.0, 1.0]])}
+    for _ in range(8):
+        policy.select_action(frame)
+    assert calls == [1] * 8  # one image per step, replans included
+
+
+@pytest.mark.parametrize(
+    "change,message",
+    [
+        (lambda f: f.pop("observation.image"), "no 'observation.image' feature"),
+        (lambda f: f.update({"observation.image": torch.rand(1, 1, 48, 48)}), r"must have shape \(batch, 3, 48, 48\)"),
+        (lambda f: f["observation.image"].fill_(float("nan")), "'observation.image' contains NaN"),
+    ],
+)
+def test_bad_images_are_named(change, message):
+    policy = RFMPPolicy(visuomotor_config())
+    frame = {"observation.image": torch.rand(1, *IMAGE), "observation.state": torch.tensor([[0.0, 0.0, 1.0]])}
+    change(frame)
+    with pytest.raises(ValueError, match=message):
+        policy.select_action(frame)
+
+
+def test_image_feature_of_the_wrong_shape_in_the_config_is_named():
+    config = visuomotor_config()
+    config.input_features["observation.image"] = PolicyFeature(FeatureType.VISUAL, (1, 48, 48))
+    with pytest.raises(ValueError, match=r"`observation.image` must be a \(3, height, width\) image"):
+        RFMPPolicy(config)
+
+
+def test_training_batch_with_images_of_the_wrong_shape_is_named():
+    config = visuomotor_config()
+    batch = visuomotor_batch(config)
+    batch["observation.image"] = batch["observation.image"][:, :, :, :32]
+    with pytest.raises(ValueError, match=r"must have shape \(batch, time, 3, 48, 48\)"):
+        RFMPPolicy(config).forward(batch)
