@@ -38,21 +38,22 @@ def test_lerobot_discovers_the_installed_plugin():
     assert "RFMPPolicy" in run(sys.executable, "-c", code)
 
 
+def convert(root: Path, images: bool) -> dict[str, Path]:
+    for manifold in DIMS:
+        flags = [] if images else ["--no-images"]
+        run(str(BIN / "lerobot-rfmp-convert-lasa"), "--shape", "Sshape", "--manifold", manifold,
+            "--root", str(root / manifold), *flags)  # fmt: skip
+    return {manifold: root / manifold for manifold in DIMS}
+
+
 @pytest.fixture(scope="module")
 def datasets(tmp_path_factory) -> dict[str, Path]:
-    root = tmp_path_factory.mktemp("data")
-    for manifold in DIMS:
-        run(
-            str(BIN / "lerobot-rfmp-convert-lasa"),
-            "--shape",
-            "Sshape",
-            "--manifold",
-            manifold,
-            "--root",
-            str(root / manifold),
-            "--no-images",
-        )
-    return {manifold: root / manifold for manifold in DIMS}
+    return convert(tmp_path_factory.mktemp("data"), images=False)
+
+
+@pytest.fixture(scope="module")
+def image_datasets(tmp_path_factory) -> dict[str, Path]:
+    return convert(tmp_path_factory.mktemp("image_data"), images=True)
 
 
 @pytest.mark.slow
@@ -102,10 +103,44 @@ def test_lerobot_train_then_lerobot_eval(manifold, datasets, tmp_path):
         f"--output_dir={eval_dir}",
     )
     info = json.loads((eval_dir / "eval_info.json").read_text())
-    assert len(info["per_episode"]) == 2 and 0 <= info["overall"]["pc_success"] <= 100
+    assert info["overall"]["n_episodes"] == 2 and 0 <= info["overall"]["pc_success"] <= 100
     assert list((eval_dir / "videos").rglob("*.mp4")), "lerobot-eval wrote no video"
 
     assert_checkpoint_acts_like_lerobots_own_load(checkpoint, manifold)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("manifold", list(DIMS))
+def test_visuomotor_lerobot_train_then_lerobot_eval_from_pixels(manifold, image_datasets, tmp_path):
+    train_dir = tmp_path / "train"
+    run(
+        str(BIN / "lerobot-train"),
+        f"--config_path={Path(__file__).parent.parent / 'configs' / f'rfmp_lasa_sshape_{manifold}_visuomotor.json'}",
+        f"--dataset.root={image_datasets[manifold]}",
+        "--steps=3",
+        "--batch_size=2",
+        "--save_freq=3",
+        "--num_workers=0",
+        f"--output_dir={train_dir}",
+    )
+    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
+    config = json.loads((checkpoint / "config.json").read_text())
+    assert config["use_state"] is False and "observation.image" in config["input_features"]
+    eval_dir = tmp_path / "eval"
+    run(
+        str(BIN / "lerobot-eval"),
+        f"--policy.path={checkpoint}",
+        "--env.type=lasa",
+        f"--env.manifold={manifold}",
+        "--env.obs_type=pixels",
+        "--env.episode_length=12",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        "--eval.use_async_envs=false",
+        "--policy.device=cpu",
+        f"--output_dir={eval_dir}",
+    )
+    assert json.loads((eval_dir / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
 
 
 def assert_checkpoint_acts_like_lerobots_own_load(checkpoint: Path, manifold: str) -> None:
