@@ -1,0 +1,106 @@
+"""LeRobot's diffusion policy, the baseline, trained with our configs by `lerobot-train` and evaluated by
+`lerobot-eval` in the LASA environment."""
+
+import inspect
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from lerobot_rfmp.datasets.convert_lasa import convert_lasa
+from lerobot_rfmp.envs.lasa_env import OBS_TYPES
+
+pytest.importorskip("diffusers")
+
+ENV = os.environ | {"HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+BIN = Path(sys.executable).parent
+CONFIGS = Path(__file__).parent.parent / "configs"
+
+# The state-based diffusion policy observes `observation.environment_state`, a copy of the state, besides the state
+# (LeRobot's diffusion policy needs an image or an environment state). It waits for the converter and the
+# environment to provide that copy.
+ENV_STATE_OBS_TYPE = "environment_state_agent_pos"
+HAS_ENV_STATE = "environment_state" in inspect.signature(convert_lasa).parameters and ENV_STATE_OBS_TYPE in OBS_TYPES
+
+
+def run(*command: str) -> str:
+    result = subprocess.run(command, check=False, env=ENV, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, f"{' '.join(command)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-5000:]}"
+    return result.stdout + result.stderr
+
+
+def train_then_evaluate(config: Path, dataset: Path, obs_type: str, manifold: str, tmp_path: Path) -> dict:
+    train_dir = tmp_path / "train"
+    run(
+        str(BIN / "lerobot-train"),
+        f"--config_path={config}",
+        f"--dataset.root={dataset}",
+        "--steps=5",
+        "--batch_size=4",
+        "--save_freq=5",
+        "--log_freq=5",
+        "--num_workers=0",
+        f"--output_dir={train_dir}",
+    )
+    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
+    config_json = json.loads((checkpoint / "config.json").read_text())
+    eval_dir = tmp_path / "eval"
+    run(
+        str(BIN / "lerobot-eval"),
+        f"--policy.path={checkpoint}",
+        "--policy.device=cpu",
+        "--policy.num_inference_steps=10",  # fewer denoising steps than the config's 100, to keep the test short
+        "--env.type=lasa",
+        f"--env.manifold={manifold}",
+        f"--env.obs_type={obs_type}",
+        "--env.episode_length=40",
+        "--eval.n_episodes=2",
+        "--eval.batch_size=2",
+        "--eval.use_async_envs=false",
+        f"--output_dir={eval_dir}",
+    )
+    info = json.loads((eval_dir / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 2 and 0 <= info["overall"]["pc_success"] <= 100
+    return config_json
+
+
+@pytest.mark.slow
+def test_visuomotor_diffusion_trains_and_evaluates_from_pixels(tmp_path):
+    dataset = convert_lasa("Sshape", "euclidean", tmp_path / "data")
+    config = train_then_evaluate(
+        CONFIGS / "diffusion_lasa_sshape_euclidean_visuomotor.json", dataset, "pixels_agent_pos", "euclidean", tmp_path
+    )
+    assert config["type"] == "diffusion"
+    assert set(config["input_features"]) == {"observation.state", "observation.image"}
+    assert (config["horizon"], config["n_action_steps"], config["n_obs_steps"]) == (8, 4, 2)
+    assert config["down_dims"] == [64, 128, 256] and config["pretrained_backbone_weights"] is None
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not HAS_ENV_STATE,
+    reason="needs `convert_lasa(..., environment_state=True)` (`--environment-state`) and the environment's "
+    f"obs_type '{ENV_STATE_OBS_TYPE}'",
+)
+def test_state_diffusion_trains_and_evaluates_from_states(tmp_path):
+    dataset = convert_lasa("Sshape", "sphere", tmp_path / "data", images=False, environment_state=True)
+    config = train_then_evaluate(
+        CONFIGS / "diffusion_lasa_sshape_sphere.json", dataset, ENV_STATE_OBS_TYPE, "sphere", tmp_path
+    )
+    assert set(config["input_features"]) == {"observation.state", "observation.environment_state"}
+
+
+@pytest.mark.parametrize("name", ["euclidean", "sphere", "euclidean_visuomotor", "sphere_visuomotor"])
+def test_diffusion_configs_satisfy_the_policy_constraints(name):
+    from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
+
+    policy = json.loads((CONFIGS / f"diffusion_lasa_sshape_{name}.json").read_text())["policy"]
+    policy.pop("type")
+    policy["down_dims"] = tuple(policy["down_dims"])
+    policy.pop("normalization_mapping")
+    config = DiffusionConfig(**policy)  # checks horizon % 2 ** len(down_dims) == 0
+    assert config.n_action_steps <= config.horizon - config.n_obs_steps + 1
+    assert config.pretrained_backbone_weights is None and config.use_group_norm
