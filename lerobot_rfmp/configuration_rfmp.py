@@ -92,10 +92,10 @@ class RFMPConfig(PreTrainedConfig):
     context_window: int = 50
 
     # Training signal per loaded sample.
-    references_per_sample: int = 100
+    references_per_sample: int = 150
     samples_per_reference: int = 2
     hold_final_action: bool = True
-    references_past_end: int = 50
+    references_past_end: int = 100
     state_noise_std: float = 0.06
 
     # Vision.

@@ -235,10 +235,14 @@ class RFMPModel(nn.Module):
         noise = self.manifold.proju(states, self.config.state_noise_std * noise)
         return self.manifold.expmap(states, noise)
 
-    def velocity(self, x: Tensor, t: Tensor, reference: Tensor, context: Tensor, gap: Tensor) -> Tensor:
+    def embed_observation_vector(self, reference: Tensor, context: Tensor, gap: Tensor) -> Tensor:
+        """The observation vector o = [reference, context, gap / context_window] through the field's first layer."""
+        gap_feature = (gap.float() / self.config.context_window).unsqueeze(-1)
+        return self.vector_field.embed_condition(torch.cat([reference, context, gap_feature], dim=-1))
+
+    def velocity(self, x: Tensor, t: Tensor, observation_embedding: Tensor) -> Tensor:
         """The field at chunks x (N, horizon, D) and times t (N,), projected onto the tangent space at x."""
-        condition = torch.cat([reference, context, (gap.float() / self.config.context_window).unsqueeze(-1)], dim=-1)
-        raw = self.vector_field(x.flatten(1), t.unsqueeze(-1), condition).view_as(x)
+        raw = self.vector_field(x.flatten(1), t.unsqueeze(-1), observation_embedding).view_as(x)
         return self.manifold.proju(x, raw)
 
     def compute_loss(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> Tensor:
@@ -292,9 +296,10 @@ class RFMPModel(nn.Module):
         ).expand_as(x1)
         t = torch.rand(num_samples, device=device, dtype=x1.dtype, generator=generator)
         xt, ut = self.path.sample_location_and_conditional_flow(x0, x1, t.view(-1, 1))
-        vt = self.velocity(
-            xt, t, reference.reshape(num_samples, -1), context.reshape(num_samples, -1), gap.reshape(num_samples)
+        embedding = self.embed_observation_vector(
+            reference.reshape(num_samples, -1), context.reshape(num_samples, -1), gap.reshape(num_samples)
         )
+        vt = self.velocity(xt, t, embedding)
         squared_error = ((vt - ut) ** 2).sum(dim=-1)  # metric norm: the embedding's inner product
         return (squared_error * mask).sum() / mask.sum().clamp(min=1)
 
@@ -309,8 +314,10 @@ class RFMPModel(nn.Module):
             noise = self.base_distribution.sample((batch_size,), device=reference.device, dtype=reference.dtype)
         x0 = noise.unsqueeze(1).expand(-1, cfg.horizon, -1).contiguous()
 
+        embedding = self.embed_observation_vector(reference, context, gap)
+
         def field(t: Tensor, x: Tensor) -> Tensor:
-            return self.velocity(x, t.expand(batch_size), reference, context, gap)
+            return self.velocity(x, t.expand(batch_size), embedding)
 
         chunk = solve_flow(field, x0, self.manifold, cfg.ode_solver, cfg.ode_steps, cfg.ode_atol, cfg.ode_rtol)
         return self.manifold.projx(chunk)

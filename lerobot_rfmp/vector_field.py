@@ -3,6 +3,7 @@
 import itertools
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 
@@ -43,14 +44,27 @@ class MLPVectorField(nn.Module):
 
     def __init__(self, state_dim: int, condition_dim: int, hidden_dim: int, num_layers: int):
         super().__init__()
+        self.state_dim = state_dim
         widths = [state_dim + condition_dim + 1] + [hidden_dim] * (num_layers - 1)
         self.layers = nn.ModuleList(TimeConditionedLinear(i, o) for i, o in itertools.pairwise(widths))
         self.activations = nn.ModuleList(LearnableSwish(hidden_dim) for _ in range(num_layers - 1))
         self.output = nn.Linear(hidden_dim, state_dim)
 
-    def forward(self, x: torch.Tensor, t: torch.Tensor, condition: torch.Tensor) -> torch.Tensor:
-        """x: (N, state_dim), t: (N, 1), condition: (N, condition_dim) -> (N, state_dim)."""
-        h = torch.cat([x, t, condition], dim=-1)
-        for layer, activation in zip(self.layers, self.activations, strict=True):
+    def embed_condition(self, condition: torch.Tensor) -> torch.Tensor:
+        """The first layer's response to the observation vector (N, condition_dim) -> (N, hidden_dim).
+
+        It is constant during one ODE solve, so the sampler computes it once per chunk instead of once per step.
+        """
+        first = self.layers[0].linear
+        return F.linear(condition, first.weight[:, self.state_dim + 1 :], first.bias)
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, condition_embedding: torch.Tensor) -> torch.Tensor:
+        """x: (N, state_dim), t: (N, 1), condition_embedding: (N, hidden_dim) from `embed_condition`."""
+        first = self.layers[0]
+        weight = first.linear.weight
+        # The first layer applied to [x, t, condition], with the condition's part precomputed.
+        h = F.linear(x, weight[:, : self.state_dim]) + t * weight[:, self.state_dim] + condition_embedding
+        h = self.activations[0](h + first.time_bias(t))
+        for layer, activation in zip(self.layers[1:], self.activations[1:], strict=True):
             h = activation(layer(h, t))
         return self.output(h)
