@@ -27,7 +27,7 @@ def run(command: list[str], log: Path) -> float:
     start = time.perf_counter()
     with log.open("w") as out:
         result = subprocess.run(
-            command, stdout=out, stderr=subprocess.STDOUT, env=os.environ | {"PYTHONUNBUFFERED": "1"}
+            command, stdout=out, stderr=subprocess.STDOUT, env=os.environ | {"PYTHONUNBUFFERED": "1"}, check=False
         )
     if result.returncode != 0:
         sys.exit(

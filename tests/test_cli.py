@@ -16,7 +16,7 @@ DIMS = {"euclidean": 2, "sphere": 3}
 
 
 def run(*command: str, cwd: Path | None = None) -> str:
-    result = subprocess.run(command, env=ENV, cwd=cwd, capture_output=True, text=True, timeout=600)
+    result = subprocess.run(command, env=ENV, cwd=cwd, capture_output=True, text=True, timeout=600, check=False)
     assert result.returncode == 0, f"{' '.join(command)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-5000:]}"
     return result.stdout + result.stderr
 

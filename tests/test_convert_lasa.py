@@ -98,3 +98,11 @@ def test_failure_leaves_nothing_behind(tmp_path, monkeypatch):
     with pytest.raises(RuntimeError, match="rendering failed"):
         convert_lasa("Sshape", "sphere", tmp_path / "out")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_state_only_dataset_with_an_environment_state_copy(tmp_path):
+    root = convert_lasa("Sshape", "euclidean", tmp_path / "ds", images=False, environment_state=True)
+    dataset = LeRobotDataset("lasa/sshape_euclidean", root=root)
+    assert "observation.image" not in dataset.features
+    frame = dataset[10]
+    np.testing.assert_array_equal(frame["observation.environment_state"].numpy(), frame["observation.state"].numpy())

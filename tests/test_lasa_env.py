@@ -192,3 +192,12 @@ def test_make_env_through_lerobot():
         assert info["final_info"]["dtw_distance"].shape == (2,)
     finally:
         vector_env.close()
+
+
+def test_environment_state_is_a_copy_of_the_position():
+    env = LasaEnv(obs_type="environment_state_agent_pos")
+    observation, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(observation["environment_state"], observation["agent_pos"])
+    config = LasaEnvConfig(obs_type="environment_state_agent_pos")
+    assert config.features["environment_state"].shape == (2,)
+    assert config.features_map["environment_state"] == "observation.environment_state"

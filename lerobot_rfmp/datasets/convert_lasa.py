@@ -8,6 +8,8 @@ One episode per demonstration, one frame per step (200):
   stored as PNG images, so no video codec is needed), left out with `--no-images`: LeRobot loads every observation
   feature at every frame of the window a policy asks for, so a state-based policy trains several times faster on a
   dataset without images;
+- `observation.environment_state` (only with `--environment-state`): a copy of `observation.state`, for policies
+  that need an environment state besides the robot state, such as LeRobot's diffusion policy without images;
 - `task`: e.g. "Draw the LASA Sshape on the sphere".
 
 Usage: `lerobot-rfmp-convert-lasa --shape Sshape --manifold sphere --root data/lasa_sshape_sphere`, then train with
@@ -28,7 +30,7 @@ from pathlib import Path
 import datasets
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
-from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
 
 from lerobot_rfmp.hub import MissingHubTokenError, check_repo_id, check_token, lasa_dataset_card_kwargs
 from lerobot_rfmp.lasa import (
@@ -48,13 +50,15 @@ def default_repo_id(shape: str, manifold: str) -> str:
     return f"lasa/{shape.lower()}_{manifold}"
 
 
-def dataset_features(manifold: str, images: bool = True) -> dict[str, dict]:
+def dataset_features(manifold: str, images: bool = True, environment_state: bool = False) -> dict[str, dict]:
     """The LeRobot feature specification of a converted LASA dataset."""
     names = _AXIS_NAMES[manifold]
     features = {
         OBS_STATE: {"dtype": "float32", "shape": (len(names),), "names": names},
         ACTION: {"dtype": "float32", "shape": (len(names),), "names": names},
     }
+    if environment_state:
+        features[OBS_ENV_STATE] = {"dtype": "float32", "shape": (len(names),), "names": names}
     if images:
         features[OBS_IMAGE] = {
             "dtype": "image",
@@ -69,23 +73,32 @@ def _check_root(root: Path) -> None:
         raise FileExistsError(f"{root} already exists and is not an empty directory; choose another --root.")
 
 
-def _add_episodes(dataset: LeRobotDataset, demos: LasaDemonstrations, images: bool) -> None:
+def _add_episodes(dataset: LeRobotDataset, demos: LasaDemonstrations, images: bool, environment_state: bool) -> None:
     # The images are drawn from the float32 states, the values the environment observes, so they match its pictures.
     states = demos.positions.astype(np.float32)
     actions = np.concatenate([states[:, 1:], states[:, -1:]], axis=1)
     for episode_states, episode_actions in zip(states, actions, strict=True):
         for k, (state, action) in enumerate(zip(episode_states, episode_actions, strict=True)):
             frame = {OBS_STATE: state, ACTION: action, "task": demos.task}
+            if environment_state:
+                frame[OBS_ENV_STATE] = state
             if images:
                 frame[OBS_IMAGE] = render_observation_image(episode_states[: k + 1], demos.manifold, demos.positions)
             dataset.add_frame(frame)
         dataset.save_episode()
 
 
-def convert_lasa(shape: str, manifold: str, root: str | Path, repo_id: str | None = None, images: bool = True) -> Path:
+def convert_lasa(
+    shape: str,
+    manifold: str,
+    root: str | Path,
+    repo_id: str | None = None,
+    images: bool = True,
+    environment_state: bool = False,
+) -> Path:
     """Write the LeRobotDataset of `shape` on `manifold` to `root` and return `root`.
 
-    `images=False` leaves out `observation.image`.
+    `images=False` leaves out `observation.image`; `environment_state=True` adds `observation.environment_state`.
 
     The dataset is written to a temporary directory next to `root` and renamed at the end, so a failure leaves
     nothing behind.
@@ -105,12 +118,12 @@ def convert_lasa(shape: str, manifold: str, root: str | Path, repo_id: str | Non
         dataset = LeRobotDataset.create(
             repo_id or default_repo_id(shape, manifold),
             fps=demos.fps,
-            features=dataset_features(manifold, images),
+            features=dataset_features(manifold, images, environment_state),
             root=staging,
             use_videos=False,
         )
         try:
-            _add_episodes(dataset, demos, images)
+            _add_episodes(dataset, demos, images, environment_state)
         finally:
             # Also on failure: the writer flushes its buffers when finalized or garbage-collected, which would
             # recreate files in a directory already removed.
@@ -162,6 +175,11 @@ def main(argv: list[str] | None = None) -> None:
         help="leave out observation.image (state-based policies train faster without it)",
     )
     parser.add_argument(
+        "--environment-state",
+        action="store_true",
+        help="add observation.environment_state, a copy of the state (for LeRobot's diffusion policy without images)",
+    )
+    parser.add_argument(
         "--push-to-hub",
         action="store_true",
         help="publish the dataset on the Hugging Face Hub as --repo-id (needs a token: `hf auth login` or HF_TOKEN)",
@@ -180,7 +198,7 @@ def main(argv: list[str] | None = None) -> None:
     datasets.disable_progress_bars()  # one bar per episode from LeRobot's PNG embedding, noise on a terminal
     start = time.perf_counter()
     try:
-        root = convert_lasa(args.shape, args.manifold, args.root, args.repo_id, args.images)
+        root = convert_lasa(args.shape, args.manifold, args.root, args.repo_id, args.images, args.environment_state)
     except FileExistsError as error:
         parser.error(str(error))
     print(

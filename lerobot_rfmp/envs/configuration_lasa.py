@@ -4,7 +4,7 @@ from dataclasses import dataclass, field
 
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
 
 from lerobot_rfmp.envs.lasa_env import DEFAULT_EPISODE_LENGTH, LASA_GYM_ID, OBS_TYPES, STARTS
 from lerobot_rfmp.lasa import load_demonstrations
@@ -29,7 +29,8 @@ class LasaEnvConfig(EnvConfig):
             stays at the goal after the demonstrations end.
         goal_tolerance: Success radius around the goal at the last step, as a fraction of the extent.
         obs_type: "state" (`agent_pos` -> `observation.state`), "pixels" (`pixels` -> `observation.image`, 48x48
-            grayscale in three channels) or "pixels_agent_pos" (both).
+            grayscale in three channels), "pixels_agent_pos" (both) or "environment_state_agent_pos" (the state
+            and a copy of it as `observation.environment_state`, for LeRobot's diffusion policy).
         render_mode: "rgb_array", for the videos of `lerobot-eval`.
     """
 
@@ -44,7 +45,12 @@ class LasaEnvConfig(EnvConfig):
     render_mode: str = "rgb_array"
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
-        default_factory=lambda: {ACTION: ACTION, "agent_pos": OBS_STATE, "pixels": OBS_IMAGE}
+        default_factory=lambda: {
+            ACTION: ACTION,
+            "agent_pos": OBS_STATE,
+            "pixels": OBS_IMAGE,
+            "environment_state": OBS_ENV_STATE,
+        }
     )
 
     def __post_init__(self):
@@ -58,8 +64,10 @@ class LasaEnvConfig(EnvConfig):
         elif self.fps != demos.fps:
             raise ValueError(f"`fps` must be the demonstrations' rate {demos.fps} (or None). Got {self.fps}.")
         self.features[ACTION] = PolicyFeature(type=FeatureType.ACTION, shape=(demos.dim,))
-        if self.obs_type in ("state", "pixels_agent_pos"):
+        if self.obs_type in ("state", "pixels_agent_pos", "environment_state_agent_pos"):
             self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(demos.dim,))
+        if self.obs_type == "environment_state_agent_pos":
+            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(demos.dim,))
         if self.obs_type in ("pixels", "pixels_agent_pos"):
             self.features["pixels"] = PolicyFeature(
                 type=FeatureType.VISUAL, shape=(OBSERVATION_SIZE, OBSERVATION_SIZE, 3)

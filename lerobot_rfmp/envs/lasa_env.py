@@ -12,7 +12,7 @@ from lerobot_rfmp.metrics import dtw_distance
 
 LASA_GYM_ID = "lerobot_rfmp/LASA-v0"
 DEFAULT_EPISODE_LENGTH = 250
-OBS_TYPES = ("state", "pixels", "pixels_agent_pos")
+OBS_TYPES = ("state", "pixels", "pixels_agent_pos", "environment_state_agent_pos")
 STARTS = ("demo", "random")
 
 
@@ -43,7 +43,8 @@ class LasaEnv(gym.Env):
 
     | Key         | `obs_type`                   | Shape         | Dtype   | Content                                     |
     |-------------|------------------------------|---------------|---------|---------------------------------------------|
-    | `agent_pos` | `state`, `pixels_agent_pos`  | `(D,)`        | float32 | the current position                        |
+    | `agent_pos` | `state`, `pixels_agent_pos`, `environment_state_agent_pos` | `(D,)` | float32 | the current position |
+    | `environment_state` | `environment_state_agent_pos` | `(D,)` | float32 | the current position again (for policies, such as LeRobot's diffusion policy, that need an environment state besides the robot state) |
     | `pixels`    | `pixels`, `pixels_agent_pos` | `(48, 48, 3)` | uint8   | the path drawn so far, as in the dataset    |
 
     The picture is `lerobot_rfmp.lasa.render_observation_image` of the positions visited so far, so it is identical
@@ -82,7 +83,7 @@ class LasaEnv(gym.Env):
 
     - `shape`: a name of `lerobot_rfmp.lasa.AVAILABLE_SHAPES`, default `"Sshape"`.
     - `manifold`: `"euclidean"` or `"sphere"`.
-    - `obs_type`: `"state"`, `"pixels"` or `"pixels_agent_pos"`.
+    - `obs_type`: `"state"`, `"pixels"`, `"pixels_agent_pos"` or `"environment_state_agent_pos"`.
     - `start`, `start_noise`: see Starting State (default `"demo"`, 0.05).
     - `episode_length`: steps per episode, default 250.
     - `goal_tolerance`: success radius as a fraction of `extent`, default 0.02.
@@ -139,8 +140,10 @@ class LasaEnv(gym.Env):
         bound = 1.0 if manifold == "sphere" else np.inf
         self.action_space = spaces.Box(-bound, bound, shape=(dim,), dtype=np.float32)
         observation_spaces = {}
-        if obs_type in ("state", "pixels_agent_pos"):
+        if obs_type in ("state", "pixels_agent_pos", "environment_state_agent_pos"):
             observation_spaces["agent_pos"] = spaces.Box(-bound, bound, shape=(dim,), dtype=np.float32)
+        if obs_type == "environment_state_agent_pos":
+            observation_spaces["environment_state"] = spaces.Box(-bound, bound, shape=(dim,), dtype=np.float32)
         if obs_type in ("pixels", "pixels_agent_pos"):
             image_shape = (OBSERVATION_SIZE, OBSERVATION_SIZE, 3)
             observation_spaces["pixels"] = spaces.Box(0, 255, shape=image_shape, dtype=np.uint8)
@@ -168,6 +171,8 @@ class LasaEnv(gym.Env):
         observation = {}
         if "agent_pos" in self.observation_space.spaces:
             observation["agent_pos"] = self._path[-1].copy()
+        if "environment_state" in self.observation_space.spaces:
+            observation["environment_state"] = self._path[-1].copy()
         if "pixels" in self.observation_space.spaces:
             observation["pixels"] = render_observation_image(np.stack(self._path), self.manifold, self.demos.positions)
         return observation
