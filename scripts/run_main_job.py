@@ -3,7 +3,8 @@
 demonstrations and the metrics (JSON and a Markdown table).
 
 Usage: `python scripts/run_main_job.py --output-dir outputs/main` (what `make main` runs). Each step is skipped when
-its output exists, so an interrupted run resumes; `--fresh` starts over.
+its output exists, so an interrupted run resumes; `--fresh` starts over. `--shape WShape --manifolds sphere` runs the
+same pipeline, with the same training settings, on another LASA shape.
 """
 
 import argparse
@@ -16,7 +17,6 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-SHAPE = "Sshape"
 MANIFOLDS = ("euclidean", "sphere")
 RANDOM_STARTS = 20
 
@@ -37,10 +37,10 @@ def run(command: list[str], log: Path) -> float:
     return time.perf_counter() - start
 
 
-def train_and_evaluate(manifold: str, output_dir: Path, data_dir: Path) -> dict:
+def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Path) -> dict:
     logs = output_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    dataset = data_dir / f"lasa_{SHAPE.lower()}_{manifold}"
+    dataset = data_dir / f"lasa_{shape.lower()}_{manifold}"
     train_dir = output_dir / f"train_{manifold}"
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     timings = {}
@@ -49,7 +49,7 @@ def train_and_evaluate(manifold: str, output_dir: Path, data_dir: Path) -> dict:
             [
                 "lerobot-rfmp-convert-lasa",
                 "--shape",
-                SHAPE,
+                shape,
                 "--manifold",
                 manifold,
                 "--root",
@@ -63,7 +63,8 @@ def train_and_evaluate(manifold: str, output_dir: Path, data_dir: Path) -> dict:
         timings["train_s"] = run(
             [
                 "lerobot-train",
-                f"--config_path={REPO / 'configs' / f'rfmp_lasa_{SHAPE.lower()}_{manifold}.json'}",
+                f"--config_path={REPO / 'configs' / f'rfmp_lasa_sshape_{manifold}.json'}",
+                f"--dataset.repo_id=lasa/{shape.lower()}_{manifold}",
                 f"--dataset.root={dataset}",
                 f"--output_dir={train_dir}",
             ],
@@ -79,7 +80,7 @@ def train_and_evaluate(manifold: str, output_dir: Path, data_dir: Path) -> dict:
                     "lerobot-eval",
                     f"--policy.path={checkpoint}",
                     "--env.type=lasa",
-                    f"--env.task={SHAPE}",
+                    f"--env.task={shape}",
                     f"--env.manifold={manifold}",
                     f"--env.start={start}",
                     f"--eval.n_episodes={n_episodes}",
@@ -93,11 +94,11 @@ def train_and_evaluate(manifold: str, output_dir: Path, data_dir: Path) -> dict:
             )
         info = json.loads((eval_dir / "eval_info.json").read_text())
         results[f"pc_success_{start}"] = info["overall"]["pc_success"]
-    results["rollouts"] = measure_rollouts(checkpoint, manifold)
+    results["rollouts"] = measure_rollouts(checkpoint, shape, manifold)
     return results
 
 
-def measure_rollouts(checkpoint: Path, manifold: str) -> dict:
+def measure_rollouts(checkpoint: Path, shape: str, manifold: str) -> dict:
     """Closed-loop rollouts of the checkpoint in the LASA env: paths, DTW distances and `select_action` times."""
     import gymnasium as gym
     import numpy as np
@@ -112,7 +113,7 @@ def measure_rollouts(checkpoint: Path, manifold: str) -> dict:
     preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
     out = {}
     for start, n_episodes in (("demo", 7), ("random", RANDOM_STARTS)):
-        env = gym.make(LASA_GYM_ID, shape=SHAPE, manifold=manifold, start=start)
+        env = gym.make(LASA_GYM_ID, shape=shape, manifold=manifold, start=start)
         paths, dtw, success, action_s = [], [], [], []
         for episode in range(n_episodes):
             observation, _ = env.reset(seed=episode)
@@ -142,7 +143,7 @@ def measure_rollouts(checkpoint: Path, manifold: str) -> dict:
     return out
 
 
-def plot(results: dict, path: Path) -> None:
+def plot(results: dict, shape: str, manifolds: list[str], path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -151,11 +152,11 @@ def plot(results: dict, path: Path) -> None:
 
     from lerobot_rfmp.lasa import load_demonstrations
 
-    fig = plt.figure(figsize=(11, 5.2))
-    for i, manifold in enumerate(MANIFOLDS):
-        demos = load_demonstrations(SHAPE, manifold).positions
+    fig = plt.figure(figsize=(5.5 * len(manifolds), 5.2))
+    for i, manifold in enumerate(manifolds):
+        demos = load_demonstrations(shape, manifold).positions
         rollouts = results[manifold]["rollouts"]
-        ax = fig.add_subplot(1, 2, i + 1, **({"projection": "3d"} if manifold == "sphere" else {}))
+        ax = fig.add_subplot(1, len(manifolds), i + 1, **({"projection": "3d"} if manifold == "sphere" else {}))
         if manifold == "sphere":
             u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 40), np.linspace(0, np.pi / 2.2, 20))
             ax.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.85", linewidth=0.4)
@@ -166,7 +167,7 @@ def plot(results: dict, path: Path) -> None:
             for rollout in rollouts[start]["paths"]:
                 ax.plot(*np.array(rollout).T, color=colour, linewidth=0.9, alpha=0.85)
         ax.set_title(
-            f"{SHAPE} on {'R^2 (mm)' if manifold == 'euclidean' else 'S^2'}: success "
+            f"{shape} on {'R^2 (mm)' if manifold == 'euclidean' else 'S^2'}: success "
             f"{results[manifold]['pc_success_demo']:.0f}% (demo starts), {results[manifold]['pc_success_random']:.0f}% (random)",
             fontsize=9,
         )
@@ -181,12 +182,12 @@ def plot(results: dict, path: Path) -> None:
     fig.savefig(path, dpi=110, bbox_inches="tight")
 
 
-def markdown_table(results: dict) -> str:
+def markdown_table(results: dict, manifolds: list[str]) -> str:
     lines = [
         "| manifold | pc_success demo starts | pc_success random starts | DTWD median (demo starts) | train wall (s) | select_action (ms) |",
         "|---|---|---|---|---|---|",
     ]
-    for manifold in MANIFOLDS:
+    for manifold in manifolds:
         r = results[manifold]
         lines.append(
             f"| {manifold} | {r['pc_success_demo']:.0f} | {r['pc_success_random']:.0f} | "
@@ -201,17 +202,19 @@ def main() -> None:
     parser.add_argument("--output-dir", type=Path, default=Path("outputs/main"))
     parser.add_argument("--data-dir", type=Path, default=Path("data"), help="where the converted datasets go")
     parser.add_argument("--fresh", action="store_true", help="delete earlier outputs of this job first")
+    parser.add_argument("--shape", default="Sshape", help="the LASA shape (default: Sshape)")
+    parser.add_argument("--manifolds", nargs="+", choices=MANIFOLDS, default=list(MANIFOLDS))
     args = parser.parse_args()
     if args.fresh:
         shutil.rmtree(args.output_dir, ignore_errors=True)
     args.output_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    results = {manifold: train_and_evaluate(manifold, args.output_dir, args.data_dir) for manifold in MANIFOLDS}
+    results = {m: train_and_evaluate(args.shape, m, args.output_dir, args.data_dir) for m in args.manifolds}
     results["main_job_wall_s"] = time.perf_counter() - start
-    plot(results, args.output_dir / "rollouts.png")
+    plot(results, args.shape, args.manifolds, args.output_dir / "rollouts.png")
     summary = {k: v for k, v in results.items()}
     (args.output_dir / "metrics.json").write_text(json.dumps(summary, indent=1))
-    table = markdown_table(results)
+    table = markdown_table(results, args.manifolds)
     (args.output_dir / "metrics.md").write_text(table + "\n")
     print(table)
     print(
