@@ -110,17 +110,6 @@ def make_rfmp(inputs: str, manifold: str, device: str, solver: str, steps: int) 
     return RFMPPolicy(config).to(device)
 
 
-def rfmp_uses_images() -> tuple[bool, str]:
-    """Whether RFMP builds an image encoder for an image input feature (more parameters than without one)."""
-    try:
-        visual = make_rfmp("visuomotor", "euclidean", "cpu", "euler", 10)
-    except Exception as error:  # noqa: BLE001 - any refusal means: not supported yet
-        return False, f"RFMPConfig refuses image input features ({type(error).__name__}: {error})"
-    if parameter_count(visual) == parameter_count(make_rfmp("state", "euclidean", "cpu", "euler", 10)):
-        return False, "RFMPConfig accepts an image input feature but builds no image encoder (ignores it)"
-    return True, ""
-
-
 def make_diffusion(inputs: str, manifold: str, device: str, size: str, scheduler: str, steps: int):
     from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
     from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
@@ -168,29 +157,24 @@ def rfmp_grid(manifold: str, quick: bool) -> list[tuple[str, int]]:
     return grid
 
 
-def benchmark(args) -> tuple[list[Row], list[str]]:
-    rows, notes = [], []
+def benchmark(args) -> list[Row]:
+    rows = []
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() and not args.cpu_only else [])
     manifolds = ("euclidean",) if args.quick else ("euclidean", "sphere")
     dp_sizes = ("cpu",) if args.quick else ("paper", "cpu")
-    rfmp_visual, reason = rfmp_uses_images()
-    if not rfmp_visual:
-        notes.append(f"No visuomotor RFMP row: {reason}.")
-        print(f"NOTE: {notes[-1]}", flush=True)
     for device in devices:
         for inputs in ("state", "visuomotor"):
             for manifold in manifolds:
-                if inputs == "state" or rfmp_visual:
-                    for solver, steps in rfmp_grid(manifold, args.quick):
-                        torch.manual_seed(0)
-                        policy = make_rfmp(inputs, manifold, device, solver, max(steps, 1))
-                        frame = observation(inputs, manifold, device, env_state=False)
-                        timing = time_row(policy, frame, args, slow=False)
-                        rows.append(
-                            Row(inputs, manifold, device, "rfmp", "mlp", parameter_count(policy), solver,
-                                steps or None, timing)
-                        )  # fmt: skip
-                        print_progress(rows[-1])
+                for solver, steps in rfmp_grid(manifold, args.quick):
+                    torch.manual_seed(0)
+                    policy = make_rfmp(inputs, manifold, device, solver, max(steps, 1))
+                    frame = observation(inputs, manifold, device, env_state=False)
+                    timing = time_row(policy, frame, args, slow=False)
+                    rows.append(
+                        Row(inputs, manifold, device, "rfmp", "mlp", parameter_count(policy), solver,
+                            steps or None, timing)
+                    )  # fmt: skip
+                    print_progress(rows[-1])
                 for size in dp_sizes:
                     for scheduler, steps in DP_SAMPLERS:
                         torch.manual_seed(0)
@@ -205,7 +189,7 @@ def benchmark(args) -> tuple[list[Row], list[str]]:
                         print_progress(rows[-1])
                         del policy
     add_speedups(rows)
-    return rows, notes
+    return rows
 
 
 def print_progress(row: Row) -> None:
@@ -322,12 +306,10 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
 
     start = time.perf_counter()
-    rows, notes = benchmark(args)
+    rows = benchmark(args)
     table = markdown_table(rows)
     targets = check_targets(rows)
     print("\n" + table + "\n")
-    for note in notes:
-        print(f"Note: {note}")
     print("\nTargets:")
     for target in targets:
         value = "not measured" if target["value"] is None else f"{target['value']:,.3f}"
@@ -340,7 +322,6 @@ def main(argv: list[str] | None = None) -> None:
         "weights": "freshly initialized (untrained), torch.manual_seed(0) per row",
         "rows": [row.__dict__ for row in rows],
         "targets": targets,
-        "notes": notes,
         "markdown": table,
         "wall_s": time.perf_counter() - start,
     }
