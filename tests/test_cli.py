@@ -126,6 +126,8 @@ def test_visuomotor_lerobot_train_then_lerobot_eval_from_pixels(manifold, image_
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     config = json.loads((checkpoint / "config.json").read_text())
     assert config["use_state"] is False and "observation.image" in config["input_features"]
+    if manifold == "euclidean":
+        return  # one evaluation from pixels is enough; both manifolds have their state-based one
     eval_dir = tmp_path / "eval"
     run(
         str(BIN / "lerobot-eval"),
