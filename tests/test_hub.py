@@ -323,3 +323,26 @@ def test_lerobot_eval_by_repo_id_and_results_on_the_card(pushed_policy, tmp_path
     assert f"| Success rate (%) | {eval_info['overall']['pc_success']:.1f} |" in card
     assert "| Episodes | 1 |" in card and shown_command in card
     assert "No evaluation results" not in card
+
+
+@pytest.mark.slow
+def test_training_with_a_repo_id_and_no_token_stops_before_training(tmp_path):
+    dataset_root = convert_module.convert_lasa("Sshape", "euclidean", tmp_path / "dataset", images=False)
+    command = [
+        str(BIN / "lerobot-train"),
+        "--policy.type=rfmp",
+        f"--policy.repo_id={POLICY_REPO}",
+        "--dataset.repo_id=lasa/sshape_euclidean",
+        f"--dataset.root={dataset_root}",
+        "--policy.device=cpu",
+        "--steps=6",
+        "--env_eval_freq=0",
+        "--num_workers=0",
+        "--wandb.enable=false",
+        f"--output_dir={tmp_path / 'train'}",
+    ]
+    env = _subprocess_env(tmp_path / "hf_home", HF_HUB_OFFLINE="1")
+    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S, check=False)
+    assert result.returncode != 0
+    assert "hf auth login" in result.stderr and "--policy.push_to_hub=false" in result.stderr
+    assert not (tmp_path / "train" / "checkpoints").exists()
