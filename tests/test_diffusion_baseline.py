@@ -1,7 +1,6 @@
 """LeRobot's diffusion policy, the baseline, trained with our configs by `lerobot-train` and evaluated by
 `lerobot-eval` in the LASA environment."""
 
-import inspect
 import json
 import os
 import subprocess
@@ -11,7 +10,6 @@ from pathlib import Path
 import pytest
 
 from lerobot_rfmp.datasets.convert_lasa import convert_lasa
-from lerobot_rfmp.envs.lasa_env import OBS_TYPES
 
 pytest.importorskip("diffusers")
 
@@ -20,10 +18,8 @@ BIN = Path(sys.executable).parent
 CONFIGS = Path(__file__).parent.parent / "configs"
 
 # The state-based diffusion policy observes `observation.environment_state`, a copy of the state, besides the state
-# (LeRobot's diffusion policy needs an image or an environment state). It waits for the converter and the
-# environment to provide that copy.
+# (LeRobot's diffusion policy needs an image or an environment state).
 ENV_STATE_OBS_TYPE = "environment_state_agent_pos"
-HAS_ENV_STATE = "environment_state" in inspect.signature(convert_lasa).parameters and ENV_STATE_OBS_TYPE in OBS_TYPES
 
 
 def run(*command: str) -> str:
@@ -80,11 +76,6 @@ def test_visuomotor_diffusion_trains_and_evaluates_from_pixels(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(
-    not HAS_ENV_STATE,
-    reason="needs `convert_lasa(..., environment_state=True)` (`--environment-state`) and the environment's "
-    f"obs_type '{ENV_STATE_OBS_TYPE}'",
-)
 def test_state_diffusion_trains_and_evaluates_from_states(tmp_path):
     dataset = convert_lasa("Sshape", "sphere", tmp_path / "data", images=False, environment_state=True)
     config = train_then_evaluate(
