@@ -159,8 +159,10 @@ def plot(results: dict, shape: str, manifolds: list[str], path: Path) -> None:
         ax = fig.add_subplot(1, len(manifolds), i + 1, **({"projection": "3d"} if manifold == "sphere" else {}))
         if manifold == "sphere":
             u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 40), np.linspace(0, np.pi / 2.2, 20))
-            ax.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.85", linewidth=0.4)
-            ax.view_init(elev=60, azim=-90)
+            ax.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.88", linewidth=0.4)
+            ax.view_init(elev=90, azim=-90)  # seen from the pole, where the projection is centred
+            ax.set_box_aspect((1, 1, 0.5))
+            ax.set_axis_off()
         for demo in demos:
             ax.plot(*demo.T, color="black", linewidth=1.2)
         for start, colour in (("random", "tab:orange"), ("demo", "tab:blue")):
