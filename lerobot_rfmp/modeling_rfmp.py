@@ -77,12 +77,9 @@ class RFMPPolicy(PreTrainedPolicy):
             "observation.image": (B, context_window + references_per_sample, 3, H, W), if the policy sees images,
         }
         """
-        for key in (*self.model.observation_keys, ACTION):
-            if key not in batch:
-                raise ValueError(f"The batch has no '{key}' feature, which RFMP needs. Got keys {sorted(batch)}.")
-        for key in (OBS_STATE, ACTION):
-            if key in batch and (key == ACTION or self.model.uses_state):
-                self._check_on_manifold(key, batch[key])
+        self._check_present(batch, (*self.model.observation_keys, ACTION), "batch")
+        for key in (ACTION, *([OBS_STATE] if self.model.uses_state else [])):
+            self._check_on_manifold(key, batch[key])
         for key in self.config.image_features:
             self._check_image(key, batch[key], leading_dims=2)
         device = batch[ACTION].device
@@ -112,9 +109,7 @@ class RFMPPolicy(PreTrainedPolicy):
         return self._action_queue.popleft()
 
     def _observe(self, batch: dict[str, Tensor]) -> None:
-        for key in self.model.observation_keys:
-            if key not in batch:
-                raise ValueError(f"The observation has no '{key}' feature, which RFMP needs. Got {sorted(batch)}.")
+        self._check_present(batch, self.model.observation_keys, "observation")
         if self.model.uses_state:
             state = batch[OBS_STATE]
             expected = self.config.robot_state_feature.shape[0]
@@ -139,6 +134,12 @@ class RFMPPolicy(PreTrainedPolicy):
         )
         context = history[torch.arange(batch_size, device=history.device), num_previous - gap]
         return self.ema_model.generate_actions(reference, context, gap, noise=noise)
+
+    @staticmethod
+    def _check_present(batch: dict[str, Tensor], keys, what: str) -> None:
+        for key in keys:
+            if key not in batch:
+                raise ValueError(f"The {what} has no '{key}' feature, which RFMP needs. Got keys {sorted(batch)}.")
 
     def _check_image(self, key: str, value: Tensor, leading_dims: int) -> None:
         expected = tuple(self.config.image_features[key].shape)
