@@ -8,7 +8,7 @@ from gymnasium import spaces
 
 from lerobot_rfmp.lasa import load_demonstrations, render_observation_image, render_scene
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
-from lerobot_rfmp.metrics import dtw_distance
+from lerobot_rfmp.metrics import demonstration_bounds, dtw_distance, normalized_coordinates
 
 LASA_GYM_ID = "lerobot_rfmp/LASA-v0"
 DEFAULT_EPISODE_LENGTH = 250
@@ -150,7 +150,7 @@ class LasaEnv(gym.Env):
         self.observation_space = spaces.Dict(observation_spaces)
 
         points = self.demos.positions.reshape(-1, dim)
-        self._low, self._high = points.min(axis=0), points.max(axis=0)
+        self._low, self._high = demonstration_bounds(self.demos.positions)
         self._normalized_demos = self._normalize(self.demos.positions)
         self._extent = self._distance_to_goal(points).max()
         self._next_demo = 0
@@ -158,9 +158,7 @@ class LasaEnv(gym.Env):
 
     def _normalize(self, points: np.ndarray) -> np.ndarray:
         """The coordinates of the reward and the DTW distance (see the class docstring)."""
-        if self.manifold == "sphere":
-            return points
-        return 2 * (points - self._low) / (self._high - self._low) - 1
+        return normalized_coordinates(points, self.manifold, self._low, self._high)
 
     def _distance_to_goal(self, points: np.ndarray) -> np.ndarray:
         if self.manifold == "sphere":
