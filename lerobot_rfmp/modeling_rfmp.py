@@ -304,10 +304,19 @@ class RFMPModel(nn.Module):
         squared_error = ((vt - ut) ** 2).sum(dim=-1)  # metric norm: the embedding's inner product
         return (squared_error * mask).sum() / mask.sum().clamp(min=1)
 
-    def generate_actions(self, reference: Tensor, context: Tensor, gap: Tensor, noise: Tensor | None = None) -> Tensor:
+    def generate_actions(
+        self,
+        reference: Tensor,
+        context: Tensor,
+        gap: Tensor,
+        noise: Tensor | None = None,
+        return_trajectory: bool = False,
+    ) -> Tensor:
         """Integrate the field from a base sample to an action chunk (B, horizon, action_dim).
 
         noise: an optional base sample (B, action_dim) on the manifold, copied into every slot of the chunk.
+        return_trajectory: return the chunks at every solver step, (ode_steps + 1, B, horizon, action_dim), from the
+            base sample to the actions (fixed-step solvers only): the learned flow, as drawn in the paper's Fig. 1.
         """
         cfg = self.config
         batch_size = reference.shape[0]
@@ -315,10 +324,12 @@ class RFMPModel(nn.Module):
             noise = self.base_distribution.sample((batch_size,), device=reference.device, dtype=reference.dtype)
         x0 = noise.unsqueeze(1).expand(-1, cfg.horizon, -1).contiguous()
 
-        embedding = self.embed_observation_vector(reference, context, gap)
+        conditioned = self.vector_field.condition_on(self.embed_observation_vector(reference, context, gap))
 
         def field(t: Tensor, x: Tensor) -> Tensor:
-            return self.velocity(x, t.expand(batch_size), embedding)
+            return self.manifold.proju(x, conditioned(x.flatten(1), float(t)).view_as(x))
 
-        chunk = solve_flow(field, x0, self.manifold, cfg.ode_solver, cfg.ode_steps, cfg.ode_atol, cfg.ode_rtol)
+        chunk = solve_flow(
+            field, x0, self.manifold, cfg.ode_solver, cfg.ode_steps, cfg.ode_atol, cfg.ode_rtol, return_trajectory
+        )
         return self.manifold.projx(chunk)

@@ -68,3 +68,36 @@ class MLPVectorField(nn.Module):
         for layer, activation in zip(self.layers[1:], self.activations[1:], strict=True):
             h = activation(layer(h, t))
         return self.output(h)
+
+    def condition_on(self, condition_embedding: torch.Tensor) -> "ConditionedVectorField":
+        """The field for one observation embedding (N, hidden_dim) at times shared by the batch, for the sampler."""
+        return ConditionedVectorField(self, condition_embedding)
+
+
+class ConditionedVectorField:
+    """`MLPVectorField.forward` with the condition and the time terms folded into each layer's bias.
+
+    An ODE solve evaluates the field at one time for the whole batch, ten or more times per action chunk; at batch
+    size 1 the cost is the number of tensor operations, so each layer here is one `addmm` (with its bias moved by
+    t) and the Swish: about half the operations of `forward`, which also serves per-sample times in training.
+    """
+
+    def __init__(self, field: MLPVectorField, condition_embedding: torch.Tensor):
+        first = field.layers[0]
+        state_dim = field.state_dim
+        # First layer: W_x x + t (w_t + time weight) + condition embedding (which holds the layer's bias).
+        first_time_weight = first.linear.weight[:, state_dim] + first.time_bias.weight[:, 0]
+        self.layers = [(first.linear.weight[:, :state_dim].T, condition_embedding, first_time_weight)]
+        self.layers += [
+            (layer.linear.weight.T, layer.linear.bias, layer.time_bias.weight[:, 0]) for layer in field.layers[1:]
+        ]
+        self.betas = [activation.beta for activation in field.activations]
+        self.output = (field.output.weight.T, field.output.bias)
+
+    def __call__(self, x: torch.Tensor, t: float) -> torch.Tensor:
+        """x: (N, state_dim), t: the flow time of every row."""
+        h = x
+        for (weight, bias, time_weight), beta in zip(self.layers, self.betas, strict=True):
+            h = torch.addmm(torch.add(bias, time_weight, alpha=t), h, weight)
+            h = h * torch.sigmoid(beta * h)
+        return torch.addmm(self.output[1], h, self.output[0])

@@ -99,46 +99,27 @@ def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Pa
 
 
 def measure_rollouts(checkpoint: Path, shape: str, manifold: str) -> dict:
-    """Closed-loop rollouts of the checkpoint in the LASA env: paths, DTW distances and `select_action` times."""
-    import gymnasium as gym
+    """Closed-loop rollouts of the checkpoint in the LASA env: paths, DTWD and `select_action` times."""
     import numpy as np
-    import torch
-    from lerobot.envs.utils import preprocess_observation
-    from lerobot.policies.factory import make_pre_post_processors
 
-    from lerobot_rfmp.envs import LASA_GYM_ID
-    from lerobot_rfmp.modeling_rfmp import RFMPPolicy
+    from lerobot_rfmp.lasa import load_demonstrations
+    from lerobot_rfmp.metrics import dtw_to_demonstration
+    from lerobot_rfmp.rollouts import load_policy, run_rollouts
 
-    policy = RFMPPolicy.from_pretrained(checkpoint).eval()
-    preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
+    loaded = load_policy(checkpoint)
+    demonstrations = load_demonstrations(shape, manifold)
     out = {}
-    for start, n_episodes in (("demo", 7), ("random", RANDOM_STARTS)):
-        env = gym.make(LASA_GYM_ID, shape=shape, manifold=manifold, start=start)
-        paths, dtw, success, action_s = [], [], [], []
-        for episode in range(n_episodes):
-            observation, _ = env.reset(seed=episode)
-            policy.reset()
-            path = [observation["agent_pos"]]
-            torch.manual_seed(episode)
-            while True:
-                batch = preprocessor(preprocess_observation({"agent_pos": observation["agent_pos"][None]}))
-                tic = time.perf_counter()
-                with torch.inference_mode():
-                    action = policy.select_action(batch)
-                action_s.append(time.perf_counter() - tic)
-                observation, _, terminated, truncated, info = env.step(postprocessor(action)[0].numpy())
-                path.append(observation["agent_pos"])
-                if terminated or truncated:
-                    break
-            paths.append(np.array(path).tolist())
-            dtw.append(info["dtw_distance"])
-            success.append(bool(info["is_success"]))
+    for start, n_episodes in (("demo", demonstrations.n_demos), ("random", RANDOM_STARTS)):
+        rollouts, seconds = run_rollouts(
+            loaded, shape=shape, manifold=manifold, start=start, seeds=list(range(n_episodes))
+        )
+        dtwd = [dtw_to_demonstration(r.positions, demonstrations.positions, r.demo_index, manifold) for r in rollouts]
         out[start] = {
-            "paths": paths,
-            "dtw_mean": float(np.mean(dtw)),
-            "dtw_median": float(np.median(dtw)),
-            "pc_success": 100 * float(np.mean(success)),
-            "select_action_ms_mean": 1e3 * float(np.mean(action_s)),
+            "paths": [r.positions.tolist() for r in rollouts],
+            "dtwd_mean": float(np.mean(dtwd)),
+            "dtwd_median": float(np.median(dtwd)),
+            "pc_success": 100 * float(np.mean([r.is_success for r in rollouts])),
+            "select_action_ms_mean": 1e3 * float(seconds.mean()),
         }
     return out
 
@@ -148,39 +129,23 @@ def plot(results: dict, shape: str, manifolds: list[str], path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     from lerobot_rfmp.lasa import load_demonstrations
+    from lerobot_rfmp.plotting import LEGEND, add_axes, draw_rollouts
 
     fig = plt.figure(figsize=(5.5 * len(manifolds), 5.2))
     for i, manifold in enumerate(manifolds):
-        demos = load_demonstrations(shape, manifold).positions
         rollouts = results[manifold]["rollouts"]
-        ax = fig.add_subplot(1, len(manifolds), i + 1, **({"projection": "3d"} if manifold == "sphere" else {}))
-        if manifold == "sphere":
-            u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 40), np.linspace(0, np.pi / 2.2, 20))
-            ax.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.88", linewidth=0.4)
-            ax.view_init(elev=90, azim=-90)  # seen from the pole, where the projection is centred
-            ax.set_box_aspect((1, 1, 0.5))
-            ax.set_axis_off()
-        for demo in demos:
-            ax.plot(*demo.T, color="black", linewidth=1.2)
-        for start, colour in (("random", "tab:orange"), ("demo", "tab:blue")):
-            for rollout in rollouts[start]["paths"]:
-                ax.plot(*np.array(rollout).T, color=colour, linewidth=0.9, alpha=0.85)
+        ax = add_axes(fig, 1, len(manifolds), i + 1, manifold)
+        draw_rollouts(
+            ax, load_demonstrations(shape, manifold).positions, rollouts["demo"]["paths"], rollouts["random"]["paths"]
+        )
         ax.set_title(
             f"{shape} on {'R^2 (mm)' if manifold == 'euclidean' else 'S^2'}: success "
             f"{results[manifold]['pc_success_demo']:.0f}% (demo starts), {results[manifold]['pc_success_random']:.0f}% (random)",
             fontsize=9,
         )
-        if manifold == "euclidean":
-            ax.set_aspect("equal")
-    fig.text(
-        0.5,
-        0.02,
-        "black: demonstrations, blue: RFMP from the demonstrations' starts, orange: from random starts",
-        ha="center",
-    )
+    fig.text(0.5, 0.02, LEGEND.replace("rollouts", "RFMP"), ha="center")
     fig.savefig(path, dpi=110, bbox_inches="tight")
 
 
@@ -193,7 +158,7 @@ def markdown_table(results: dict, manifolds: list[str]) -> str:
         r = results[manifold]
         lines.append(
             f"| {manifold} | {r['pc_success_demo']:.0f} | {r['pc_success_random']:.0f} | "
-            f"{r['rollouts']['demo']['dtw_median']:.2f} | {r['timings'].get('train_s', float('nan')):.0f} | "
+            f"{r['rollouts']['demo']['dtwd_median']:.2f} | {r['timings'].get('train_s', float('nan')):.0f} | "
             f"{r['rollouts']['demo']['select_action_ms_mean']:.2f} |"
         )
     return "\n".join(lines)

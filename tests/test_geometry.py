@@ -111,6 +111,25 @@ def test_fixed_step_solvers_follow_the_conditional_flow_to_the_data(spec, dim, m
     torch.testing.assert_close(solve_flow(field, x0, manifold, method, num_steps=10), x1, atol=1e-8, rtol=1e-8)
 
 
+def test_solver_trajectory_runs_from_the_base_sample_to_the_solution_on_the_manifold():
+    sphere = make_manifold("sphere", 3)
+    path = GeodesicProbabilityPath(sphere)
+    x0, x1 = random_points("sphere", 3, 8, 0), random_points("sphere", 3, 8, 1)
+
+    def field(t, x):
+        return path.compute_conditional_flow(x0, x1, t.expand(8), x)
+
+    trajectory = solve_flow(field, x0, sphere, "midpoint", num_steps=5, return_trajectory=True)
+    assert trajectory.shape == (6, 8, 3)
+    torch.testing.assert_close(trajectory[0], x0)
+    torch.testing.assert_close(trajectory[-1], solve_flow(field, x0, sphere, "midpoint", num_steps=5))
+    torch.testing.assert_close(trajectory.norm(dim=-1), torch.ones(6, 8, dtype=trajectory.dtype))
+    # Along the geodesic flow each step covers a fifth of the way.
+    torch.testing.assert_close(sphere.dist(x0, trajectory[1]), sphere.dist(x0, x1) / 5)
+    with pytest.raises(ValueError, match="fixed-step"):
+        solve_flow(lambda t, x: -x, torch.ones(1, 2), make_manifold("euclidean", 2), "dopri5", return_trajectory=True)
+
+
 def test_rk4_is_more_accurate_than_euler_on_a_rotation_field():
     sphere = make_manifold("sphere", 3)
     axis = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)

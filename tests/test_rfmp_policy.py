@@ -6,6 +6,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 
 from lerobot_rfmp.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.modeling_rfmp import RFMPPolicy, hold_after_episode_end, sample_context_gap
+from lerobot_rfmp.vector_field import MLPVectorField
 
 DIMS = {"euclidean": 2, "sphere": 3}
 
@@ -278,3 +279,16 @@ def test_state_noise_moves_states_along_the_manifold():
     torch.testing.assert_close(moved.norm(dim=-1), torch.ones(1000))
     angle = policy.model.manifold.dist(states, moved)
     assert 0.04 < angle.mean() < 0.09
+
+
+def test_the_sampler_s_conditioned_field_equals_the_training_forward():
+    torch.manual_seed(0)
+    field = MLPVectorField(state_dim=16, condition_dim=9, hidden_dim=32, num_layers=5)
+    for parameter in field.parameters():  # move every weight, the Swish slopes and time biases included
+        parameter.data.normal_(0, 0.3)
+    x, condition = torch.randn(6, 16), torch.randn(6, 9)
+    embedding = field.embed_condition(condition)
+    conditioned = field.condition_on(embedding)
+    for t in (0.0, 0.35, 1.0):
+        expected = field(x, torch.full((6, 1), t), embedding)
+        torch.testing.assert_close(conditioned(x, t), expected, atol=1e-5, rtol=1e-5)

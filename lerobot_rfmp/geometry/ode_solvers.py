@@ -43,6 +43,7 @@ def solve_flow(
     num_steps: int = 10,
     atol: float = 1e-4,
     rtol: float = 1e-4,
+    return_trajectory: bool = False,
 ) -> torch.Tensor:
     """Integrate ``dx/dt = field(t, x)`` from ``x0`` at t = 0 to t = 1 and return x(1).
 
@@ -54,6 +55,8 @@ def solve_flow(
         num_steps: Number of steps of a fixed-step solver (ignored by ``dopri5``).
         atol: Absolute tolerance of ``dopri5``.
         rtol: Relative tolerance of ``dopri5``.
+        return_trajectory: Return the points at every step, (num_steps + 1, ..., D) from x0 to x(1), instead of
+            x(1) alone (fixed-step solvers only).
     """
     if method == "dopri5":
         if not isinstance(manifold, geoopt.Euclidean):
@@ -64,6 +67,8 @@ def solve_flow(
         from torchdyn.numerics import odeint
 
         t_span = torch.tensor([0.0, 1.0], device=x0.device, dtype=x0.dtype)
+        if return_trajectory:
+            raise ValueError("`return_trajectory` needs a fixed-step solver: the steps of 'dopri5' are adaptive.")
         _, trajectory = odeint(field, x0, t_span, solver="dopri5", atol=atol, rtol=rtol)
         return trajectory[-1]
     if method not in FIXED_STEP_SOLVERS:
@@ -71,7 +76,8 @@ def solve_flow(
     if num_steps < 1:
         raise ValueError(f"A fixed-step solver needs at least one step. Got num_steps={num_steps}.")
     h = 1.0 / num_steps
-    x = x0
+    trajectory = [x0]
     for k in range(num_steps):
-        x = _fixed_step(manifold, field, x, torch.tensor(k * h, device=x0.device, dtype=x0.dtype), h, method)
-    return x
+        t = torch.tensor(k * h, device=x0.device, dtype=x0.dtype)
+        trajectory.append(_fixed_step(manifold, field, trajectory[-1], t, h, method))
+    return torch.stack(trajectory) if return_trajectory else trajectory[-1]

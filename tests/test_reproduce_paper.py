@@ -1,0 +1,94 @@
+"""`scripts/reproduce_paper.py`: the paper's experiments for RFMP and LeRobot's diffusion policy, run end to end on
+tiny budgets (`--quick`), resumed, and the commands it builds for each experiment."""
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SCRIPT = Path(__file__).parent.parent / "scripts" / "reproduce_paper.py"
+ENV = os.environ | {"HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+ENV["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{ENV.get('PATH', '')}"
+
+spec = importlib.util.spec_from_file_location("reproduce_paper", SCRIPT)
+reproduce_paper = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(reproduce_paper)
+Experiment, Budget = reproduce_paper.Experiment, reproduce_paper.Budget
+
+
+# One trajectory-based experiment on each manifold, one with a short horizon (DP's U-Net then has fewer levels); the
+# visuomotor policies are trained and evaluated by test_cli.py and test_diffusion_baseline.py.
+QUICK_TEST_EXPERIMENTS = ("sshape_euclidean_ta8", "sshape_sphere_ta2")
+
+
+def reproduce(output_dir: Path) -> str:
+    command = [sys.executable, str(SCRIPT), "--output-dir", str(output_dir), "--quick", "--experiments"]
+    command += QUICK_TEST_EXPERIMENTS
+    result = subprocess.run(command, env=ENV, capture_output=True, text=True, timeout=1200, check=False)
+    assert result.returncode == 0, f"{result.stdout[-4000:]}\n{result.stderr[-6000:]}"
+    return result.stdout
+
+
+def test_short_horizons_keep_the_diffusion_unet_valid(tmp_path):
+    command = reproduce_paper.train_command(
+        "diffusion",
+        Experiment("Sshape", "sphere", horizon=2),
+        1,
+        "lasa/x",
+        tmp_path,
+        tmp_path / "train",
+        Budget(),
+        "cpu",
+    )
+    assert "--policy.horizon=2" in command and "--policy.n_action_steps=1" in command
+    assert "--policy.down_dims=[64]" in command and "--seed=1001" in command
+    rfmp = reproduce_paper.train_command(
+        "rfmp", Experiment("Sshape", "sphere", horizon=4), 0, "lasa/x", tmp_path, tmp_path / "train", Budget(), "cpu"
+    )
+    assert not any("down_dims" in part for part in rfmp) and "--policy.n_action_steps=2" in rfmp
+    assert any(part.endswith("configs/rfmp_lasa_sshape_sphere.json") for part in rfmp)
+
+
+def test_both_policies_see_the_same_information():
+    for experiment in (Experiment("Sshape", "euclidean"), Experiment("JShape", "euclidean", visuomotor=True)):
+        variants = {p: reproduce_paper.dataset_variant(p, experiment)[0] for p in ("rfmp", "diffusion")}
+        obs = {p: reproduce_paper.observation_type(p, experiment) for p in ("rfmp", "diffusion")}
+        if experiment.visuomotor:
+            assert variants == {"rfmp": "images", "diffusion": "images"} and set(obs.values()) == {"pixels_agent_pos"}
+        else:
+            assert obs == {"rfmp": "state", "diffusion": "environment_state_agent_pos"}
+
+
+@pytest.mark.slow
+def test_quick_reproduction_writes_tables_and_figures_and_resumes(tmp_path):
+    output = reproduce(tmp_path)
+    assert output.count("$ lerobot-train") == 2 * len(QUICK_TEST_EXPERIMENTS)
+    report = json.loads((tmp_path / "results.json").read_text())
+    summary = report["summary"]
+    assert set(summary) == set(QUICK_TEST_EXPERIMENTS)
+    for name, by_policy in summary.items():
+        assert set(by_policy) == {"rfmp", "diffusion"}, name
+        for policy, stats in by_policy.items():
+            for key in ("dtwd", "ldlj", "mean_squared_jerk"):
+                assert np.isfinite(stats[key]["mean"]) and stats[key]["n"] >= 2, (name, policy, key)
+            assert stats["inference_median_ms"] > 0
+    # RFMP's sphere actions are on S^2 by construction, even after 10 training steps.
+    assert summary["sshape_sphere_ta2"]["rfmp"]["fraction_on_manifold"]["mean"] == 1.0
+    assert "dtwd_dopri5" in summary["sshape_euclidean_ta8"]["rfmp"]
+    tables = (tmp_path / "tables.md").read_text()
+    for title in ("Table I", "Table II", "Table III", "Table IV"):
+        assert title in tables
+    assert "| RFMP |" in tables and "| DP |" in tables
+    for figure in ("fig1_flows.png", "fig2_trajectory.png", "fig3_horizon.png", "fig5_visuomotor.png"):
+        assert (tmp_path / figure).stat().st_size > 10_000, figure
+
+    # A second call finds every run finished: nothing is trained again.
+    mtime = (tmp_path / "results.json").stat().st_mtime
+    output = reproduce(tmp_path)
+    assert "$ lerobot-train" not in output and "$ lerobot-rfmp-convert-lasa" not in output
+    assert (tmp_path / "results.json").stat().st_mtime >= mtime
