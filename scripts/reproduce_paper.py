@@ -257,6 +257,8 @@ def run_experiment(
         timing_path.write_text(json.dumps(wall))
     result = {"experiment": asdict(experiment), "policy": policy, "seed": seed, "checkpoint": str(checkpoint)}
     result["train_wall_s"] = json.loads(timing_path.read_text()) if timing_path.exists() else None
+    train_config = json.loads((checkpoint / "train_config.json").read_text())
+    result["train_steps"], result["batch_size"] = train_config["steps"], train_config["batch_size"]
     result |= evaluate_run(checkpoint, policy, experiment, seed, budget, device)
     result_path.write_text(json.dumps(result))
     return result
@@ -305,6 +307,7 @@ def summarize(results: list[dict]) -> dict:
                 "inference_p90_ms": float(np.median([r["inference"]["p90_ms"] for r in runs])),
                 "num_parameters": runs[0]["num_parameters"],
                 "train_wall_s": _stats(r["train_wall_s"] for r in runs),
+                "train_steps_x_batch": sorted({f"{r['train_steps']} x {r['batch_size']}" for r in runs}),
             }
             if all("dtwd_dopri5" in r["demo"] for r in runs):
                 stats["dtwd_dopri5"] = _stats(d for r in runs for d in r["demo"]["dtwd_dopri5"])
@@ -325,54 +328,51 @@ METRIC_ROWS = (
 )
 
 
+def policy_table(label: str, columns: list[str], experiments: list[Experiment], summary: dict, cell) -> list[str]:
+    """A Markdown table, a row per policy and a column per experiment; `cell(stats)` formats one entry."""
+    lines = [f"{label}:", "", "| policy | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
+    for policy in POLICIES:
+        stats = [summary.get(e.name, {}).get(policy) for e in experiments]
+        lines.append(
+            f"| {POLICY_LABELS[policy]} | " + " | ".join("n/a" if s is None else cell(s) for s in stats) + " |"
+        )
+    return [*lines, ""]
+
+
 def metric_table(title: str, experiments: list[Experiment], summary: dict) -> str:
-    header = (
-        "| policy | "
-        + " | ".join(e.label + ("" if e.horizon == 8 else f", T_a={e.horizon}") for e in experiments)
-        + " |"
-    )
+    columns = [e.label + ("" if e.horizon == 8 else f", T_a={e.horizon}") for e in experiments]
     lines = [f"### {title}", ""]
     for key, label, spec in METRIC_ROWS:
-        lines += [f"{label}:", "", header, "|---" * (len(experiments) + 1) + "|"]
-        for policy in POLICIES:
-            cells = [_cell(summary.get(e.name, {}).get(policy, {}).get(key), spec) for e in experiments]
-            lines.append(f"| {POLICY_LABELS[policy]} | " + " | ".join(cells) + " |")
-        lines.append("")
-    lines += [
-        "Success from the demonstrations' starts / random starts (%):",
-        "",
-        header,
-        "|---" * (len(experiments) + 1) + "|",
-    ]
-    for policy in POLICIES:
-        cells = []
-        for e in experiments:
-            s = summary.get(e.name, {}).get(policy)
-            cells.append("n/a" if s is None else f"{s['pc_success_demo']:.0f} / {s['pc_success_random']:.0f}")
-        lines.append(f"| {POLICY_LABELS[policy]} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        lines += policy_table(label, columns, experiments, summary, lambda s, key=key, spec=spec: _cell(s[key], spec))
+    lines += policy_table(
+        "Success from the demonstrations' starts / random starts (%)",
+        columns,
+        experiments,
+        summary,
+        lambda s: f"{s['pc_success_demo']:.0f} / {s['pc_success_random']:.0f}",
+    )
+    lines += policy_table(
+        "Training steps x batch size; seeds",
+        columns,
+        experiments,
+        summary,
+        lambda s: f"{', '.join(s['train_steps_x_batch'])}; {s['seeds']}",
+    )
+    return "\n".join(lines)
 
 
 def inference_table(summary: dict) -> str:
     experiments = [*TABLES["trajectory"][:2], TABLES["visuomotor"][0], TABLES["visuomotor"][2]]
-    header = (
-        "| policy | "
-        + " | ".join(f"{e.label} {'visuomotor' if e.visuomotor else 'trajectory'}" for e in experiments)
-        + " |"
+    columns = [f"{e.label} {'visuomotor' if e.visuomotor else 'trajectory'}" for e in experiments]
+    lines = ["### Table III: inference time per prediction step", ""]
+    lines += policy_table(
+        "Milliseconds at batch size 1, median / p90",
+        columns,
+        experiments,
+        summary,
+        lambda s: f"{s['inference_median_ms']:.1f} / {s['inference_p90_ms']:.1f}",
     )
-    lines = [
-        "### Table III: inference time per prediction step (ms, batch 1, median / p90)",
-        "",
-        header,
-        "|---" * (len(experiments) + 1) + "|",
-    ]
-    for policy in POLICIES:
-        cells = []
-        for e in experiments:
-            s = summary.get(e.name, {}).get(policy)
-            cells.append("n/a" if s is None else f"{s['inference_median_ms']:.1f} / {s['inference_p90_ms']:.1f}")
-        lines.append(f"| {POLICY_LABELS[policy]} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines)
 
 
 def targets(summary: dict) -> dict:
