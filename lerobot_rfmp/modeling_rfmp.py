@@ -15,7 +15,7 @@ from .configuration_rfmp import RFMPConfig
 from .geometry.base_distributions import ManifoldBaseDistribution
 from .geometry.geodesic_path import GeodesicProbabilityPath
 from .geometry.manifolds import check_point_on_manifold, make_manifold
-from .geometry.ode_solvers import solve_flow
+from .geometry.ode_solvers import FIXED_STEP_SOLVERS, fixed_step_times, solve_flow
 from .hub import check_policy_config, check_push_settings, policy_model_card
 from .vector_field import MLPVectorField
 from .vision import ImageEncoder
@@ -324,7 +324,8 @@ class RFMPModel(nn.Module):
             noise = self.base_distribution.sample((batch_size,), device=reference.device, dtype=reference.dtype)
         x0 = noise.unsqueeze(1).expand(-1, cfg.horizon, -1).contiguous()
 
-        conditioned = self.vector_field.condition_on(self.embed_observation_vector(reference, context, gap))
+        times = fixed_step_times(cfg.ode_solver, cfg.ode_steps) if cfg.ode_solver in FIXED_STEP_SOLVERS else ()
+        conditioned = self.vector_field.condition_on(self.embed_observation_vector(reference, context, gap), times)
 
         def field(t: Tensor, x: Tensor) -> Tensor:
             return self.manifold.proju(x, conditioned(x.flatten(1), float(t)).view_as(x))

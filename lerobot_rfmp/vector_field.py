@@ -1,6 +1,7 @@
 """The MLP vector field v_theta(x_t, t | o) of RFMP."""
 
 import itertools
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -69,35 +70,50 @@ class MLPVectorField(nn.Module):
             h = activation(layer(h, t))
         return self.output(h)
 
-    def condition_on(self, condition_embedding: torch.Tensor) -> "ConditionedVectorField":
-        """The field for one observation embedding (N, hidden_dim) at times shared by the batch, for the sampler."""
-        return ConditionedVectorField(self, condition_embedding)
+    def condition_on(self, condition_embedding: torch.Tensor, times: Sequence[float] = ()) -> "ConditionedVectorField":
+        """The field for one observation embedding (N, hidden_dim) at times shared by the batch, for the sampler;
+        the biases at `times` (the solver's evaluation times) are computed in advance, all at once."""
+        return ConditionedVectorField(self, condition_embedding, times)
 
 
 class ConditionedVectorField:
-    """`MLPVectorField.forward` with the condition and the time terms folded into each layer's bias.
+    """`MLPVectorField.forward` for one condition, rewritten for the sampler's many calls at batch size 1.
 
     An ODE solve evaluates the field at one time for the whole batch, ten or more times per action chunk; at batch
-    size 1 the cost is the number of tensor operations, so each layer here is one `addmm` (with its bias moved by
-    t) and the Swish: about half the operations of `forward`, which also serves per-sample times in training.
+    size 1 the cost is the number of tensor operations, so the constant parts are folded in once per chunk: the
+    condition and the time weights into each layer's bias (for all the solver's times at once), and each Swish
+    slope beta into the weights, since a * sigmoid(beta a) = silu(beta a) / beta. A layer is then one `addmm` and
+    one `silu` instead of 6 operations in `forward`, which serves the per-sample times of training.
     """
 
-    def __init__(self, field: MLPVectorField, condition_embedding: torch.Tensor):
+    def __init__(self, field: MLPVectorField, condition_embedding: torch.Tensor, times: Sequence[float] = ()):
         first = field.layers[0]
         state_dim = field.state_dim
         # First layer: W_x x + t (w_t + time weight) + condition embedding (which holds the layer's bias).
-        first_time_weight = first.linear.weight[:, state_dim] + first.time_bias.weight[:, 0]
-        self.layers = [(first.linear.weight[:, :state_dim].T, condition_embedding, first_time_weight)]
-        self.layers += [
-            (layer.linear.weight.T, layer.linear.bias, layer.time_bias.weight[:, 0]) for layer in field.layers[1:]
-        ]
-        self.betas = [activation.beta for activation in field.activations]
-        self.output = (field.output.weight.T, field.output.bias)
+        weights = [first.linear.weight[:, :state_dim].T] + [layer.linear.weight.T for layer in field.layers[1:]]
+        biases = [condition_embedding] + [layer.linear.bias for layer in field.layers[1:]]
+        time_weights = [first.linear.weight[:, state_dim] + first.time_bias.weight[:, 0]]
+        time_weights += [layer.time_bias.weight[:, 0] for layer in field.layers[1:]]
+        # beta = 0 is the linear unit a / 2, the limit of silu(beta a) / beta; keep the division finite.
+        betas = [torch.where(a.beta.abs() < 1e-6, 1e-6, a.beta) for a in field.activations]
+        self.layers = []
+        for i, (weight, bias, time_weight, beta) in enumerate(zip(weights, biases, time_weights, betas, strict=True)):
+            if i > 0:
+                weight = weight / betas[i - 1].unsqueeze(-1)  # undo the previous layer's beta on its output
+            self.layers.append((weight * beta, bias * beta, time_weight * beta))
+        self.output = (field.output.weight.T / betas[-1].unsqueeze(-1), field.output.bias)
+        grid = torch.tensor(list(times), dtype=condition_embedding.dtype, device=condition_embedding.device)
+        per_layer = [bias + grid.view(-1, *[1] * bias.ndim) * time_weight for _, bias, time_weight in self.layers]
+        self._biases_at = {t: [biases[i] for biases in per_layer] for i, t in enumerate(times)}
+
+    def _biases(self, t: float) -> list[torch.Tensor]:
+        if t in self._biases_at:
+            return self._biases_at[t]
+        return [torch.add(bias, time_weight, alpha=t) for _, bias, time_weight in self.layers]
 
     def __call__(self, x: torch.Tensor, t: float) -> torch.Tensor:
         """x: (N, state_dim), t: the flow time of every row."""
         h = x
-        for (weight, bias, time_weight), beta in zip(self.layers, self.betas, strict=True):
-            h = torch.addmm(torch.add(bias, time_weight, alpha=t), h, weight)
-            h = h * torch.sigmoid(beta * h)
+        for (weight, _, _), bias in zip(self.layers, self._biases(t), strict=True):
+            h = F.silu(torch.addmm(bias, h, weight))
         return torch.addmm(self.output[1], h, self.output[0])

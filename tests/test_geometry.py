@@ -106,7 +106,7 @@ def test_fixed_step_solvers_follow_the_conditional_flow_to_the_data(spec, dim, m
     x0, x1 = random_points(spec, dim, 16, 0), random_points(spec, dim, 16, 1)
 
     def field(t, x):
-        return path.compute_conditional_flow(x0, x1, t.expand(16), x)
+        return path.compute_conditional_flow(x0, x1, torch.full((16,), t, dtype=x0.dtype), x)
 
     torch.testing.assert_close(solve_flow(field, x0, manifold, method, num_steps=10), x1, atol=1e-8, rtol=1e-8)
 
@@ -117,7 +117,7 @@ def test_solver_trajectory_runs_from_the_base_sample_to_the_solution_on_the_mani
     x0, x1 = random_points("sphere", 3, 8, 0), random_points("sphere", 3, 8, 1)
 
     def field(t, x):
-        return path.compute_conditional_flow(x0, x1, t.expand(8), x)
+        return path.compute_conditional_flow(x0, x1, torch.full((8,), t, dtype=x0.dtype), x)
 
     trajectory = solve_flow(field, x0, sphere, "midpoint", num_steps=5, return_trajectory=True)
     assert trajectory.shape == (6, 8, 3)

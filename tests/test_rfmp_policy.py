@@ -284,11 +284,14 @@ def test_state_noise_moves_states_along_the_manifold():
 def test_the_sampler_s_conditioned_field_equals_the_training_forward():
     torch.manual_seed(0)
     field = MLPVectorField(state_dim=16, condition_dim=9, hidden_dim=32, num_layers=5)
-    for parameter in field.parameters():  # move every weight, the Swish slopes and time biases included
+    for parameter in field.parameters():  # move every weight and time bias
         parameter.data.normal_(0, 0.3)
+    for i, activation in enumerate(field.activations):  # Swish slopes of either sign, one of them 0 (a / 2)
+        activation.beta.data.uniform_(-2, 2)
+        activation.beta.data[i] = 0.0
     x, condition = torch.randn(6, 16), torch.randn(6, 9)
     embedding = field.embed_condition(condition)
-    conditioned = field.condition_on(embedding)
-    for t in (0.0, 0.35, 1.0):
+    conditioned = field.condition_on(embedding, times=(0.0, 0.35))
+    for t in (0.0, 0.35, 1.0):  # two prepared times and one computed on the call
         expected = field(x, torch.full((6, 1), t), embedding)
         torch.testing.assert_close(conditioned(x, t), expected, atol=1e-5, rtol=1e-5)

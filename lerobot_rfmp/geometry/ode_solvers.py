@@ -14,24 +14,39 @@ import torch
 FIXED_STEP_SOLVERS = ("euler", "midpoint", "rk4")
 ODE_SOLVERS = (*FIXED_STEP_SOLVERS, "dopri5")
 
-VectorField = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
-"""``v(t, x) -> dx/dt``, with ``t`` a 0-dim tensor and the result tangent at ``x``."""
+VectorField = Callable[[float | torch.Tensor, torch.Tensor], torch.Tensor]
+"""``v(t, x) -> dx/dt``, tangent at ``x``; ``t`` is a float for the fixed-step solvers, a 0-dim tensor for dopri5."""
+
+# The fraction of the step h at which each stage of a fixed-step method evaluates the field.
+_STAGE_FRACTIONS = {"euler": (0.0,), "midpoint": (0.0, 0.5), "rk4": (0.0, 0.5, 0.5, 1.0)}
 
 
-def _fixed_step(manifold: geoopt.Manifold, field: VectorField, x: torch.Tensor, t: torch.Tensor, h: float, method: str):
+def _stage_times(method: str, t: float, h: float) -> list[float]:
+    return [t + fraction * h for fraction in _STAGE_FRACTIONS[method]]
+
+
+def fixed_step_times(method: str, num_steps: int) -> list[float]:
+    """Every time at which `solve_flow` evaluates the field with a fixed-step method, exactly as it passes them, so
+    that a field can prepare its time-dependent terms for all of them at once."""
+    h = 1.0 / num_steps
+    return sorted({time for k in range(num_steps) for time in _stage_times(method, k * h, h)})
+
+
+def _fixed_step(manifold: geoopt.Manifold, field: VectorField, x: torch.Tensor, t: float, h: float, method: str):
+    times = _stage_times(method, t, h)
     if method == "euler":
-        return manifold.expmap(x, h * field(t, x))
-    k1 = field(t, x)
+        return manifold.expmap(x, h * field(times[0], x))
+    k1 = field(times[0], x)
     if method == "midpoint":
         x_mid = manifold.expmap(x, 0.5 * h * k1)
-        k2 = manifold.transp(x_mid, x, field(t + 0.5 * h, x_mid))
+        k2 = manifold.transp(x_mid, x, field(times[1], x_mid))
         return manifold.expmap(x, h * k2)
     x2 = manifold.expmap(x, 0.5 * h * k1)
-    k2 = manifold.transp(x2, x, field(t + 0.5 * h, x2))
+    k2 = manifold.transp(x2, x, field(times[1], x2))
     x3 = manifold.expmap(x, 0.5 * h * k2)
-    k3 = manifold.transp(x3, x, field(t + 0.5 * h, x3))
+    k3 = manifold.transp(x3, x, field(times[2], x3))
     x4 = manifold.expmap(x, h * k3)
-    k4 = manifold.transp(x4, x, field(t + h, x4))
+    k4 = manifold.transp(x4, x, field(times[3], x4))
     return manifold.expmap(x, h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
 
 
@@ -78,6 +93,5 @@ def solve_flow(
     h = 1.0 / num_steps
     trajectory = [x0]
     for k in range(num_steps):
-        t = torch.tensor(k * h, device=x0.device, dtype=x0.dtype)
-        trajectory.append(_fixed_step(manifold, field, trajectory[-1], t, h, method))
+        trajectory.append(_fixed_step(manifold, field, trajectory[-1], k * h, h, method))
     return torch.stack(trajectory) if return_trajectory else trajectory[-1]
