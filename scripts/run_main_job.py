@@ -1,5 +1,5 @@
 """The main job: convert LASA Sshape on R^2 and S^2, train RFMP on each with `lerobot-train`, evaluate each with
-`lerobot-eval` (from the 7 demonstration starts and from 20 random starts), then write a PNG of the rollouts over the
+`lerobot-eval` (from the 7 demonstration starts with seeds 0, 1, 2 and from 20 random starts), then write a PNG of the rollouts over the
 demonstrations and the metrics (JSON and a Markdown table).
 
 Usage: `python scripts/run_main_job.py --output-dir outputs/main` (what `make main` runs). Each step is skipped when
@@ -19,6 +19,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 MANIFOLDS = ("euclidean", "sphere")
 RANDOM_STARTS = 20
+DEMO_EVAL_SEEDS = (0, 1, 2)
 
 
 def run(command: list[str], log: Path) -> float:
@@ -58,6 +59,7 @@ def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Pa
             ],
             logs / f"convert_{manifold}.log",
         )
+    wall_time_file = train_dir / "train_wall_s.json"  # kept beside the checkpoint for resumed jobs
     if not checkpoint.exists():
         shutil.rmtree(train_dir, ignore_errors=True)
         timings["train_s"] = run(
@@ -70,12 +72,18 @@ def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Pa
             ],
             logs / f"train_{manifold}.log",
         )
+        wall_time_file.write_text(json.dumps(timings["train_s"]))
+    if wall_time_file.exists():
+        timings["train_s"] = json.loads(wall_time_file.read_text())
     results = {"timings": timings, "checkpoint": str(checkpoint)}
-    for start, n_episodes in (("demo", 7), ("random", RANDOM_STARTS)):
-        eval_dir = output_dir / f"eval_{manifold}_{start}"
+    # Seven demonstration starts are few: lerobot-eval runs them with three seeds (the policy's draws differ).
+    evaluations = [("demo", 7, seed) for seed in DEMO_EVAL_SEEDS] + [("random", RANDOM_STARTS, 0)]
+    for start, n_episodes, seed in evaluations:
+        name = f"eval_{manifold}_{start}" + (f"_seed{seed}" if seed else "")
+        eval_dir = output_dir / name
         if not (eval_dir / "eval_info.json").exists():
             shutil.rmtree(eval_dir, ignore_errors=True)
-            timings[f"eval_{start}_s"] = run(
+            timings[f"{name}_s"] = run(
                 [
                     "lerobot-eval",
                     f"--policy.path={checkpoint}",
@@ -87,13 +95,17 @@ def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Pa
                     f"--eval.batch_size={min(n_episodes, 10)}",
                     "--eval.use_async_envs=false",
                     "--policy.device=cpu",
-                    "--seed=0",
+                    f"--seed={seed}",
                     f"--output_dir={eval_dir}",
                 ],
-                logs / f"eval_{manifold}_{start}.log",
+                logs / f"{name}.log",
             )
         info = json.loads((eval_dir / "eval_info.json").read_text())
-        results[f"pc_success_{start}"] = info["overall"]["pc_success"]
+        results.setdefault(f"pc_success_{start}_per_seed", []).append(info["overall"]["pc_success"])
+    for start in ("demo", "random"):
+        results[f"pc_success_{start}"] = sum(results[f"pc_success_{start}_per_seed"]) / len(
+            results[f"pc_success_{start}_per_seed"]
+        )
     results["rollouts"] = measure_rollouts(checkpoint, shape, manifold)
     return results
 
@@ -151,7 +163,7 @@ def plot(results: dict, shape: str, manifolds: list[str], path: Path) -> None:
 
 def markdown_table(results: dict, manifolds: list[str]) -> str:
     lines = [
-        "| manifold | pc_success demo starts | pc_success random starts | DTWD median (demo starts) | train wall (s) | select_action (ms) |",
+        "| manifold | pc_success demo starts (3 seeds x 7) | pc_success random starts (20) | DTWD median (demo starts) | train wall (s) | select_action (ms) |",
         "|---|---|---|---|---|---|",
     ]
     for manifold in manifolds:
