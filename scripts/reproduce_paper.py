@@ -82,10 +82,12 @@ QUICK_EXPERIMENTS = [
 
 @dataclass(frozen=True)
 class Budget:
-    """What one run costs: None keeps the configs' training steps and the environment's episode length."""
+    """What one run costs: training (steps, batch size, loader workers), rollouts and timing; None keeps the
+    configs' training settings, all demonstration starts and the environment's episode length and DP's 100 steps."""
 
     steps: int | None = None
     batch_size: int | None = None
+    num_workers: int | None = None
     demo_starts: int | None = None
     random_starts: int = RANDOM_STARTS
     episode_length: int | None = None
@@ -96,6 +98,7 @@ class Budget:
 QUICK_BUDGET = Budget(
     steps=10,
     batch_size=4,
+    num_workers=0,
     demo_starts=2,
     random_starts=2,
     episode_length=60,
@@ -168,9 +171,10 @@ def train_command(
             command.append(f"--policy.num_inference_steps={budget.diffusion_inference_steps}")
     if budget.steps is not None:
         command += [f"--steps={budget.steps}", f"--save_freq={budget.steps}", f"--log_freq={budget.steps}"]
-        command.append("--num_workers=0")
     if budget.batch_size is not None:
         command.append(f"--batch_size={budget.batch_size}")
+    if budget.num_workers is not None:
+        command.append(f"--num_workers={budget.num_workers}")
     return command
 
 
@@ -514,6 +518,7 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     parser.add_argument("--steps", type=int, help="training steps of every run (default: the configs')")
+    parser.add_argument("--batch-size", type=int, help="training batch size of every run (default: the configs')")
     args = parser.parse_args()
 
     all_experiments = {e.name: e for table in TABLES.values() for e in table}
@@ -526,7 +531,7 @@ def main() -> None:
                 parser.error(f"unknown experiment {choice!r}: use {list(TABLES)} or one of {sorted(all_experiments)}")
             chosen += TABLES.get(choice, [all_experiments.get(choice)])
     experiments = list(dict.fromkeys(chosen))  # in order, each once (T_a = 8 is in two tables)
-    budget = QUICK_BUDGET if args.quick else Budget(steps=args.steps)
+    budget = QUICK_BUDGET if args.quick else Budget(steps=args.steps, batch_size=args.batch_size)
     seeds = args.seeds[:1] if args.quick else args.seeds
     args.output_dir.mkdir(parents=True, exist_ok=True)
     runs = [(e, p, s) for e in experiments for p in args.policies for s in seeds]
