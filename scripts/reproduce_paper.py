@@ -18,6 +18,7 @@ steps: it checks the whole pipeline, its numbers mean nothing. The same command 
 """
 
 import argparse
+import functools
 import json
 import math
 import shutil
@@ -332,7 +333,7 @@ METRIC_ROWS = (
 )
 
 
-def policy_table(label: str, columns: list[str], experiments: list[Experiment], summary: dict, cell) -> list[str]:
+def policy_table(label: str, *, columns: list[str], experiments: list[Experiment], summary: dict, cell) -> list[str]:
     """A Markdown table, a row per policy and a column per experiment; `cell(stats)` formats one entry."""
     lines = [f"{label}:", "", "| policy | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
     for policy in POLICIES:
@@ -345,22 +346,16 @@ def policy_table(label: str, columns: list[str], experiments: list[Experiment], 
 
 def metric_table(title: str, experiments: list[Experiment], summary: dict) -> str:
     columns = [e.label + ("" if e.horizon == 8 else f", T_a={e.horizon}") for e in experiments]
+    table = functools.partial(policy_table, columns=columns, experiments=experiments, summary=summary)
     lines = [f"### {title}", ""]
     for key, label, spec in METRIC_ROWS:
-        lines += policy_table(label, columns, experiments, summary, lambda s, key=key, spec=spec: _cell(s[key], spec))
-    lines += policy_table(
+        lines += table(label, cell=lambda s, key=key, spec=spec: _cell(s[key], spec))
+    lines += table(
         "Success from the demonstrations' starts / random starts (%)",
-        columns,
-        experiments,
-        summary,
-        lambda s: f"{s['pc_success_demo']:.0f} / {s['pc_success_random']:.0f}",
+        cell=lambda s: f"{s['pc_success_demo']:.0f} / {s['pc_success_random']:.0f}",
     )
-    lines += policy_table(
-        "Training steps x batch size; seeds",
-        columns,
-        experiments,
-        summary,
-        lambda s: f"{', '.join(s['train_steps_x_batch'])}; {s['seeds']}",
+    lines += table(
+        "Training steps x batch size; seeds", cell=lambda s: f"{', '.join(s['train_steps_x_batch'])}; {s['seeds']}"
     )
     return "\n".join(lines)
 
@@ -371,10 +366,10 @@ def inference_table(summary: dict) -> str:
     lines = ["### Table III: inference time per prediction step", ""]
     lines += policy_table(
         "Milliseconds at batch size 1, median / p90",
-        columns,
-        experiments,
-        summary,
-        lambda s: f"{s['inference_median_ms']:.1f} / {s['inference_p90_ms']:.1f}",
+        columns=columns,
+        experiments=experiments,
+        summary=summary,
+        cell=lambda s: f"{s['inference_median_ms']:.1f} / {s['inference_p90_ms']:.1f}",
     )
     return "\n".join(lines)
 
@@ -384,6 +379,9 @@ def targets(summary: dict) -> dict:
     pairs = [(e, summary[e.name]) for e in TABLES["trajectory"] if set(POLICIES) <= set(summary.get(e.name, {}))]
     dtwd_wins = sum(s["rfmp"]["dtwd"]["mean"] <= s["diffusion"]["dtwd"]["mean"] for _, s in pairs)
     smoother = sum(s["rfmp"]["ldlj"]["mean"] > s["diffusion"]["ldlj"]["mean"] for _, s in pairs)
+    lower_jerk = sum(
+        s["rfmp"]["mean_squared_jerk"]["mean"] < s["diffusion"]["mean_squared_jerk"]["mean"] for _, s in pairs
+    )
     solver = {
         e.name: s["rfmp"]["dtwd"]["mean"] / s["rfmp"]["dtwd_dopri5"]["mean"] - 1
         for e, s in ((e, summary.get(e.name, {})) for e in TABLES["trajectory"] + TABLES["horizon"])
@@ -393,6 +391,7 @@ def targets(summary: dict) -> dict:
         "datasets_with_both_policies": [e.name for e, _ in pairs],
         "rfmp_dtwd_no_worse_than_dp": f"{dtwd_wins} of {len(pairs)} (target: 3 of 4)",
         "rfmp_smoother_ldlj": f"{smoother} of {len(pairs)} (target: all 4)",
+        "rfmp_lower_mean_squared_jerk": f"{lower_jerk} of {len(pairs)} (target: all 4)",
         "euler10_vs_dopri5_dtwd_relative": solver,
     }
 
