@@ -241,10 +241,18 @@ def evaluate_run(checkpoint: Path, policy: str, experiment: Experiment, seed: in
     return result
 
 
+def run_directory(output_dir: Path, experiment: Experiment, policy: str, seed: int) -> Path:
+    return output_dir / "runs" / experiment.name / policy / f"seed{seed}"
+
+
+def checkpoint_path(run_dir: Path) -> Path:
+    return run_dir / "train" / "checkpoints" / "last" / "pretrained_model"
+
+
 def run_experiment(
     experiment: Experiment, policy: str, seed: int, output_dir: Path, budget: Budget, device: str
 ) -> dict:
-    run_dir = output_dir / "runs" / experiment.name / policy / f"seed{seed}"
+    run_dir = run_directory(output_dir, experiment, policy, seed)
     result_path = run_dir / "result.json"
     if result_path.exists():
         return json.loads(result_path.read_text())
@@ -252,7 +260,7 @@ def run_experiment(
     logs.mkdir(parents=True, exist_ok=True)
     repo_id, root = prepare_dataset(policy, experiment, output_dir / "data", logs)
     train_dir = run_dir / "train"
-    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
+    checkpoint = checkpoint_path(run_dir)
     timing_path = run_dir / "train_wall_s.json"
     if not checkpoint.exists():
         shutil.rmtree(train_dir, ignore_errors=True)
@@ -260,7 +268,7 @@ def run_experiment(
         log = logs / f"train_{experiment.name}_{policy}_seed{seed}.log"
         wall = run(train_command(policy, experiment, seed, repo_id, root, train_dir, budget, device), log)
         timing_path.write_text(json.dumps(wall))
-    result = {"experiment": asdict(experiment), "policy": policy, "seed": seed, "checkpoint": str(checkpoint)}
+    result = {"experiment": asdict(experiment), "policy": policy, "seed": seed}
     result["train_wall_s"] = json.loads(timing_path.read_text()) if timing_path.exists() else None
     train_config = json.loads((checkpoint / "train_config.json").read_text())
     result["train_steps"], result["batch_size"] = train_config["steps"], train_config["batch_size"]
@@ -425,7 +433,7 @@ def plot_rollouts(results: list[dict], experiments: list[Experiment], path: Path
     plt.close(fig)
 
 
-def plot_flows(results: list[dict], path: Path) -> bool:
+def plot_flows(results: list[dict], output_dir: Path, path: Path) -> bool:
     """Fig. 1: RFMP's flow from base samples to the first action of a chunk, for references along a demonstration."""
     import matplotlib
 
@@ -448,7 +456,9 @@ def plot_flows(results: list[dict], path: Path) -> bool:
     fig = plt.figure(figsize=(5.5 * len(runs), 5.2))
     torch.manual_seed(0)
     for i, (manifold, r) in enumerate(sorted(runs.items())):
-        loaded = load_policy(r["checkpoint"])
+        loaded = load_policy(
+            checkpoint_path(run_directory(output_dir, Experiment(**r["experiment"]), "rfmp", r["seed"]))
+        )
         model = loaded.policy.ema_model
         demos = load_demonstrations("Sshape", manifold).positions
         ax = add_axes(fig, 1, len(runs), i + 1, manifold)
@@ -495,7 +505,7 @@ def write_report(results: list[dict], output_dir: Path, quick: bool) -> None:
         metric_table("Table IV: visuomotor policies", TABLES["visuomotor"], summary),
     ]
     (output_dir / "tables.md").write_text("\n".join(tables))
-    plot_flows(results, output_dir / "fig1_flows.png")
+    plot_flows(results, output_dir, output_dir / "fig1_flows.png")
     for figure, table, title in (
         ("fig2_trajectory.png", "trajectory", "Trajectory-based RFMP (top) and DP (bottom)"),
         ("fig3_horizon.png", "horizon", "Prediction horizons T_a = 2, 4, 8"),
