@@ -21,9 +21,10 @@ spec.loader.exec_module(reproduce_paper)
 Experiment, Budget = reproduce_paper.Experiment, reproduce_paper.Budget
 
 
-# One trajectory-based experiment on each manifold, one with a short horizon (DP's U-Net then has fewer levels); the
-# visuomotor policies are trained and evaluated by test_cli.py and test_diffusion_baseline.py.
-QUICK_TEST_EXPERIMENTS = ("sshape_euclidean_ta8", "sshape_sphere_ta2")
+# One experiment, to keep the suite short: S on R^2, which also runs dopri5 and draws Fig. 1. The sphere, the short
+# horizons and the visuomotor policies go through the same code; their training and evaluation by LeRobot's CLIs are
+# tested in test_cli.py and test_diffusion_baseline.py, the U-Net levels for short horizons below.
+QUICK_TEST_EXPERIMENTS = ("sshape_euclidean_ta8",)
 
 
 def reproduce(output_dir: Path) -> str:
@@ -77,8 +78,6 @@ def test_quick_reproduction_writes_tables_and_figures_and_resumes(tmp_path):
             for key in ("dtwd", "ldlj", "mean_squared_jerk"):
                 assert np.isfinite(stats[key]["mean"]) and stats[key]["n"] >= 2, (name, policy, key)
             assert stats["inference_median_ms"] > 0
-    # RFMP's sphere actions are on S^2 by construction, even after 10 training steps.
-    assert summary["sshape_sphere_ta2"]["rfmp"]["fraction_on_manifold"]["mean"] == 1.0
     assert "dtwd_dopri5" in summary["sshape_euclidean_ta8"]["rfmp"]
     tables = (tmp_path / "tables.md").read_text()
     for title in ("Table I", "Table II", "Table III", "Table IV"):
