@@ -170,6 +170,24 @@ def _subprocess_env(hf_home: Path, **extra: str) -> dict[str, str]:
     return env
 
 
+def _train_with_repo_id(dataset_root: Path, output_dir: Path, *extra: str) -> list[str]:
+    """A short `lerobot-train` of RFMP on a converted dataset that pushes to POLICY_REPO at the end."""
+    return [
+        str(BIN / "lerobot-train"),
+        "--policy.type=rfmp",
+        f"--policy.repo_id={POLICY_REPO}",
+        "--dataset.repo_id=lasa/sshape_euclidean",
+        f"--dataset.root={dataset_root}",
+        "--policy.device=cpu",
+        "--steps=6",
+        "--env_eval_freq=0",
+        "--num_workers=0",
+        "--wandb.enable=false",
+        f"--output_dir={output_dir}",
+        *extra,
+    ]
+
+
 @dataclass
 class PushedPolicy:
     hub: FakeHub  # stopped; its records stay
@@ -188,25 +206,16 @@ def pushed_policy(tmp_path_factory) -> PushedPolicy:
             tmp_path / "hf_home", HF_ENDPOINT=server.url, HF_TOKEN="hf_dummy_token", HF_HUB_OFFLINE="0"
         )
         _run(
-            [
-                str(BIN / "lerobot-train"),
-                "--policy.type=rfmp",
-                f"--policy.repo_id={POLICY_REPO}",
-                "--dataset.repo_id=lasa/sshape_euclidean",
-                f"--dataset.root={dataset_root}",
-                "--policy.device=cpu",
+            _train_with_repo_id(
+                dataset_root,
+                train_dir,
                 "--policy.references_per_sample=4",
                 "--policy.context_window=8",
-                "--steps=6",
                 "--batch_size=4",
                 "--save_freq=6",
                 "--log_freq=6",
-                "--env_eval_freq=0",
-                "--num_workers=0",
                 "--seed=3",
-                "--wandb.enable=false",
-                f"--output_dir={train_dir}",
-            ],
+            ),
             env,
         )
     return PushedPolicy(server, train_dir / "checkpoints" / "last" / "pretrained_model", tmp_path / "hf_home")
@@ -328,19 +337,7 @@ def test_lerobot_eval_by_repo_id_and_results_on_the_card(pushed_policy, tmp_path
 @pytest.mark.slow
 def test_training_with_a_repo_id_and_no_token_stops_before_training(tmp_path):
     dataset_root = convert_module.convert_lasa("Sshape", "euclidean", tmp_path / "dataset", images=False)
-    command = [
-        str(BIN / "lerobot-train"),
-        "--policy.type=rfmp",
-        f"--policy.repo_id={POLICY_REPO}",
-        "--dataset.repo_id=lasa/sshape_euclidean",
-        f"--dataset.root={dataset_root}",
-        "--policy.device=cpu",
-        "--steps=6",
-        "--env_eval_freq=0",
-        "--num_workers=0",
-        "--wandb.enable=false",
-        f"--output_dir={tmp_path / 'train'}",
-    ]
+    command = _train_with_repo_id(dataset_root, tmp_path / "train")
     env = _subprocess_env(tmp_path / "hf_home", HF_HUB_OFFLINE="1")
     result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S, check=False)
     assert result.returncode != 0
