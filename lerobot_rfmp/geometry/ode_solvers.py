@@ -6,6 +6,7 @@ they are combined (on R^d this is the classical Runge-Kutta method). ``dopri5`` 
 solver of torchdyn, as in the RFMP paper, and only applies to Euclidean spaces.
 """
 
+import functools
 from collections.abc import Callable
 
 import geoopt
@@ -25,11 +26,12 @@ def _stage_times(method: str, t: float, h: float) -> list[float]:
     return [t + fraction * h for fraction in _STAGE_FRACTIONS[method]]
 
 
-def fixed_step_times(method: str, num_steps: int) -> list[float]:
+@functools.cache  # asked for once per action chunk, always with the config's solver
+def fixed_step_times(method: str, num_steps: int) -> tuple[float, ...]:
     """Every time at which `solve_flow` evaluates the field with a fixed-step method, exactly as it passes them, so
     that a field can prepare its time-dependent terms for all of them at once."""
     h = 1.0 / num_steps
-    return sorted({time for k in range(num_steps) for time in _stage_times(method, k * h, h)})
+    return tuple(sorted({time for k in range(num_steps) for time in _stage_times(method, k * h, h)}))
 
 
 def _fixed_step(manifold: geoopt.Manifold, field: VectorField, x: torch.Tensor, t: float, h: float, method: str):
