@@ -50,6 +50,10 @@ class MLPVectorField(nn.Module):
         self.layers = nn.ModuleList(TimeConditionedLinear(i, o) for i, o in itertools.pairwise(widths))
         self.activations = nn.ModuleList(LearnableSwish(hidden_dim) for _ in range(num_layers - 1))
         self.output = nn.Linear(hidden_dim, state_dim)
+        # The sampler's folded weights and the parameter versions they were folded from, see `_folded_weights`.
+        # The modules holding parameters are listed once: walking the module tree costs more than a whole step.
+        self._folded_cache: tuple[tuple, FoldedWeights] | None = None
+        self._parameter_holders = [module for module in self.modules() if module._parameters]
 
     def embed_condition(self, condition: torch.Tensor) -> torch.Tensor:
         """The first layer's response to the observation vector (N, condition_dim) -> (N, hidden_dim).
@@ -73,25 +77,40 @@ class MLPVectorField(nn.Module):
     def condition_on(self, condition_embedding: torch.Tensor, times: Sequence[float] = ()) -> "ConditionedVectorField":
         """The field for one observation embedding (N, hidden_dim) at times shared by the batch, for the sampler;
         the biases at `times` (the solver's evaluation times) are computed in advance, all at once."""
-        return ConditionedVectorField(self, condition_embedding, times)
+        return ConditionedVectorField(self._folded_weights(tuple(times)), condition_embedding)
+
+    def _folded_weights(self, times: tuple[float, ...]) -> "FoldedWeights":
+        # Inference folds once and reuses it until a parameter changes: an optimizer step, an EMA update or
+        # load_state_dict bumps the parameter's version (writes through `.data` do not). With gradients on, fold
+        # anew so that they flow; parameters made under torch.inference_mode keep no version, fold them anew too.
+        if torch.is_grad_enabled():
+            return FoldedWeights(self, times)
+        parameters = [p for module in self._parameter_holders for p in module._parameters.values() if p is not None]
+        if any(parameter.is_inference() for parameter in parameters):
+            return FoldedWeights(self, times)
+        key = (times, *((parameter.data_ptr(), parameter._version) for parameter in parameters))
+        if self._folded_cache is None or self._folded_cache[0] != key:
+            self._folded_cache = (key, FoldedWeights(self, times))
+        return self._folded_cache[1]
 
 
-class ConditionedVectorField:
-    """`MLPVectorField.forward` for one condition, rewritten for the sampler's many calls at batch size 1.
+class FoldedWeights:
+    """The weights of an `MLPVectorField` rewritten for the sampler's many calls at batch size 1.
 
     An ODE solve evaluates the field at one time for the whole batch, ten or more times per action chunk; at batch
-    size 1 the cost is the number of tensor operations, so the constant parts are folded in once per chunk: the
-    condition and the time weights into each layer's bias (for all the solver's times at once), and each Swish
-    slope beta into the weights, since a * sigmoid(beta a) = silu(beta a) / beta. A layer is then one `addmm` and
-    one `silu` instead of 6 operations in `forward`, which serves the per-sample times of training.
+    size 1 the cost is the number of tensor operations, so the constant parts are folded in once: the time weights
+    into each layer's bias (for all the solver's times at once), and each Swish slope beta into the weights, since
+    a * sigmoid(beta a) = silu(beta a) / beta. A layer is then one `addmm` and one `silu` instead of 6 operations
+    in `forward`, which serves the per-sample times of training. Only the first layer's bias depends on the
+    observation: `ConditionedVectorField` adds it per chunk.
     """
 
-    def __init__(self, field: MLPVectorField, condition_embedding: torch.Tensor, times: Sequence[float] = ()):
+    def __init__(self, field: MLPVectorField, times: tuple[float, ...]):
         first = field.layers[0]
         state_dim = field.state_dim
-        # First layer: W_x x + t (w_t + time weight) + condition embedding (which holds the layer's bias).
+        # First layer: W_x x + t (w_t + time weight) + the condition embedding, which holds the layer's bias.
         weights = [first.linear.weight[:, :state_dim].T] + [layer.linear.weight.T for layer in field.layers[1:]]
-        biases = [condition_embedding] + [layer.linear.bias for layer in field.layers[1:]]
+        biases = [torch.zeros_like(first.linear.bias)] + [layer.linear.bias for layer in field.layers[1:]]
         time_weights = [first.linear.weight[:, state_dim] + first.time_bias.weight[:, 0]]
         time_weights += [layer.time_bias.weight[:, 0] for layer in field.layers[1:]]
         # beta = 0 is the linear unit a / 2, the limit of silu(beta a) / beta; keep the division finite.
@@ -101,19 +120,43 @@ class ConditionedVectorField:
             if i > 0:
                 weight = weight / betas[i - 1].unsqueeze(-1)  # undo the previous layer's beta on its output
             self.layers.append((weight * beta, bias * beta, time_weight * beta))
+        self.first_beta = betas[0]
         self.output = (field.output.weight.T / betas[-1].unsqueeze(-1), field.output.bias)
-        grid = torch.tensor(list(times), dtype=condition_embedding.dtype, device=condition_embedding.device)
-        per_layer = [bias + grid.view(-1, *[1] * bias.ndim) * time_weight for _, bias, time_weight in self.layers]
-        self._biases_at = {t: [biases[i] for biases in per_layer] for i, t in enumerate(times)}
+        self.times = times
+        grid = torch.tensor(times, dtype=self.first_beta.dtype, device=self.first_beta.device).view(-1, 1)
+        # The time-dependent biases of every layer at every prepared time: (times, hidden) per layer.
+        per_layer = [bias + grid * time_weight for _, bias, time_weight in self.layers]
+        self.first_biases_at_times = per_layer[0].unsqueeze(1)  # (times, 1, hidden), broadcast over the batch
+        self._hidden_biases_at = {t: [biases[i] for biases in per_layer[1:]] for i, t in enumerate(times)}
 
-    def _biases(self, t: float) -> list[torch.Tensor]:
-        if t in self._biases_at:
-            return self._biases_at[t]
-        return [torch.add(bias, time_weight, alpha=t) for _, bias, time_weight in self.layers]
+    def first_bias(self, t: float) -> torch.Tensor:
+        """The first layer's time-dependent bias at an unprepared time t, without the condition."""
+        _, bias, time_weight = self.layers[0]
+        return torch.add(bias, time_weight, alpha=t)
+
+    def hidden_biases(self, t: float) -> list[torch.Tensor]:
+        """The time-dependent biases of the layers after the first at time t."""
+        if t in self._hidden_biases_at:
+            return self._hidden_biases_at[t]
+        return [torch.add(bias, time_weight, alpha=t) for _, bias, time_weight in self.layers[1:]]
+
+
+class ConditionedVectorField:
+    """The sampler's field for one observation embedding (N, hidden_dim): `FoldedWeights` plus the condition,
+    added to the first layer's bias at every prepared time in one operation per chunk."""
+
+    def __init__(self, folded: FoldedWeights, condition_embedding: torch.Tensor):
+        self.folded = folded
+        self.condition = condition_embedding * folded.first_beta
+        first_biases = torch.add(folded.first_biases_at_times, self.condition).unbind(0)
+        self._first_bias_at = dict(zip(folded.times, first_biases, strict=True))
 
     def __call__(self, x: torch.Tensor, t: float) -> torch.Tensor:
         """x: (N, state_dim), t: the flow time of every row."""
+        first = self._first_bias_at.get(t)
+        if first is None:
+            first = self.folded.first_bias(t) + self.condition
         h = x
-        for (weight, _, _), bias in zip(self.layers, self._biases(t), strict=True):
+        for (weight, _, _), bias in zip(self.folded.layers, [first, *self.folded.hidden_biases(t)], strict=True):
             h = F.silu(torch.addmm(bias, h, weight))
-        return torch.addmm(self.output[1], h, self.output[0])
+        return torch.addmm(self.folded.output[1], h, self.folded.output[0])

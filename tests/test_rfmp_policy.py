@@ -295,3 +295,31 @@ def test_the_sampler_s_conditioned_field_equals_the_training_forward():
     for t in (0.0, 0.35, 1.0):  # two prepared times and one computed on the call
         expected = field(x, torch.full((6, 1), t), embedding)
         torch.testing.assert_close(conditioned(x, t), expected, atol=1e-5, rtol=1e-5)
+
+
+def test_the_sampler_s_folded_weights_follow_every_parameter_update():
+    torch.manual_seed(0)
+    field = MLPVectorField(state_dim=16, condition_dim=9, hidden_dim=32, num_layers=3)
+    x, condition = torch.randn(2, 16), torch.randn(2, 9)
+
+    def sampled_and_expected():
+        with torch.no_grad():
+            embedding = field.embed_condition(condition)
+            return field.condition_on(embedding, times=(0.5,))(x, 0.5), field(x, torch.full((2, 1), 0.5), embedding)
+
+    first, expected = sampled_and_expected()
+    torch.testing.assert_close(first, expected, atol=1e-5, rtol=1e-5)
+    with torch.no_grad():  # folded once, reused while nothing changes
+        assert (
+            field.condition_on(torch.zeros(2, 32), (0.5,)).folded
+            is field.condition_on(torch.zeros(2, 32), (0.5,)).folded
+        )
+    optimizer = torch.optim.Adam(field.parameters(), lr=0.1)
+    field(x, torch.full((2, 1), 0.5), field.embed_condition(condition)).square().sum().backward()
+    optimizer.step()
+    after_step, expected = sampled_and_expected()
+    assert not torch.allclose(after_step, first)
+    torch.testing.assert_close(after_step, expected, atol=1e-5, rtol=1e-5)
+    field.load_state_dict(MLPVectorField(state_dim=16, condition_dim=9, hidden_dim=32, num_layers=3).state_dict())
+    after_load, expected = sampled_and_expected()
+    torch.testing.assert_close(after_load, expected, atol=1e-5, rtol=1e-5)
