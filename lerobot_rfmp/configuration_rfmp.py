@@ -93,7 +93,7 @@ class RFMPConfig(PreTrainedConfig):
 
     # Training signal per loaded sample.
     references_per_sample: int = 150
-    samples_per_reference: int = 2
+    samples_per_reference: int = 3
     hold_final_action: bool = True
     references_past_end: int = 100
     state_noise_std: float = 0.06
