@@ -6,6 +6,7 @@ The policy class is thin (history, action queue, input checks, EMA); `RFMPModel`
 import copy
 from collections import deque
 
+import geoopt
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
@@ -225,6 +226,8 @@ class RFMPModel(nn.Module):
         parts = [self.image_encoder(frames[key]) for key in self.image_keys]
         if self.uses_state:
             parts.append(self.perturb_states(frames[OBS_STATE], generator) if perturb else frames[OBS_STATE])
+        if len(parts) == 1:
+            return parts[0]
         leading = torch.broadcast_shapes(*(part.shape[:-1] for part in parts))
         return torch.cat([part.expand(*leading, part.shape[-1]) for part in parts], dim=-1)
 
@@ -326,6 +329,10 @@ class RFMPModel(nn.Module):
 
         times = fixed_step_times(cfg.ode_solver, cfg.ode_steps) if cfg.ode_solver in FIXED_STEP_SOLVERS else ()
         conditioned = self.vector_field.condition_on(self.embed_observation_vector(reference, context, gap), times)
+
+        if cfg.ode_solver == "euler" and isinstance(self.manifold, geoopt.Euclidean) and not return_trajectory:
+            # On R^n the step is x + h v, with no projection or exponential map: the folded field runs it.
+            return conditioned.euler_solve(x0.flatten(1)).view_as(x0)
 
         def field(t: Tensor, x: Tensor) -> Tensor:
             return self.manifold.proju(x, conditioned(x.flatten(1), float(t)).view_as(x))

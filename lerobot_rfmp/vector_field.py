@@ -127,6 +127,10 @@ class FoldedWeights:
         # The time-dependent biases of every layer at every prepared time: (times, hidden) per layer.
         per_layer = [bias + grid * time_weight for _, bias, time_weight in self.layers]
         self.first_biases_at_times = per_layer[0].unsqueeze(1)  # (times, 1, hidden), broadcast over the batch
+        # For `ConditionedVectorField.euler_solve`, which keeps x - t b_out instead of x: at time t the first layer
+        # then needs t b_out W_1 more in its bias.
+        output_bias_in_first = self.output[1] @ self.layers[0][0]
+        self.euler_first_biases_at_times = self.first_biases_at_times + grid.unsqueeze(-1) * output_bias_in_first
         self._hidden_biases_at = {t: [biases[i] for biases in per_layer[1:]] for i, t in enumerate(times)}
 
     def first_bias(self, t: float) -> torch.Tensor:
@@ -156,7 +160,26 @@ class ConditionedVectorField:
         first = self._first_bias_at.get(t)
         if first is None:
             first = self.folded.first_bias(t) + self.condition
+        return torch.addmm(self.folded.output[1], self._hidden(x, first, t), self.folded.output[0])
+
+    def _hidden(self, x: torch.Tensor, first_bias: torch.Tensor, t: float) -> torch.Tensor:
         h = x
-        for (weight, _, _), bias in zip(self.folded.layers, [first, *self.folded.hidden_biases(t)], strict=True):
+        for (weight, _, _), bias in zip(self.folded.layers, [first_bias, *self.folded.hidden_biases(t)], strict=True):
             h = F.silu(torch.addmm(bias, h, weight))
-        return torch.addmm(self.folded.output[1], h, self.folded.output[0])
+        return h
+
+    def euler_solve(self, x0: torch.Tensor) -> torch.Tensor:
+        """x(1) from x(0) (N, state_dim) by Euler's method on R^n, one step from each prepared time to the next
+        (the last one to 1): the Euler grid of the solver, as `MLPVectorField.condition_on` was given it.
+
+        Each step x + h (W_out a + b_out) is one `addmm` on y = x - t b_out, whose b_out W_1 term the first layer's
+        prepared biases hold; x(1) = y + b_out. A step is then 6 tensor operations at batch size 1, about half of
+        the generic solver's with its tangent projection and exponential map.
+        """
+        times = self.folded.times
+        first_biases = torch.add(self.folded.euler_first_biases_at_times, self.condition).unbind(0)
+        weight, bias = self.folded.output
+        y = x0
+        for t, next_t, first in zip(times, (*times[1:], 1.0), first_biases, strict=True):
+            y = torch.addmm(y, self._hidden(y, first, t), weight, alpha=next_t - t)
+        return y + bias

@@ -6,6 +6,8 @@ factor sizes must add up to the feature dimension. Points are ambient vectors in
 operation broadcasts over the leading dimensions, so an action chunk (..., T_a, D) lives on M^{T_a} for free.
 """
 
+import functools
+
 import geoopt
 import torch
 
@@ -92,13 +94,14 @@ def make_manifold(spec: str, dim: int) -> geoopt.Manifold:
     return geoopt.ProductManifold(*[(_factor(name), size) for name, size in factors])
 
 
-def factor_slices(spec: str, dim: int) -> list[tuple[str, slice]]:
+@functools.cache  # asked for by the input checks of every prediction, always with the same spec
+def factor_slices(spec: str, dim: int) -> tuple[tuple[str, slice], ...]:
     """The ``(factor name, slice of the last dimension)`` of each factor: used by per-factor code."""
     slices, start = [], 0
     for name, size in parse_manifold_spec(spec, dim):
         slices.append((name, slice(start, start + size)))
         start += size
-    return slices
+    return tuple(slices)
 
 
 def check_point_on_manifold(x: torch.Tensor, spec: str, atol: float) -> tuple[bool, str | None]:
