@@ -130,9 +130,12 @@ class RFMPPolicy(PreTrainedPolicy):
         history = torch.stack(list(self._history), dim=1)  # (B, n, F)
         reference = history[:, -1]
         batch_size, num_previous = history.shape[0], history.shape[1] - 1
-        gap = sample_context_gap(
-            torch.full((batch_size,), num_previous, device=history.device), self.config.context_window
-        )
+        # Every row has the same history, so the gap is uniform in {1, ..., limit} for one integer limit: one draw.
+        limit = min(num_previous, self.config.context_window)
+        if limit == 0:
+            gap = torch.zeros(batch_size, dtype=torch.long, device=history.device)
+        else:
+            gap = torch.randint(1, limit + 1, (batch_size,), device=history.device)
         context = history[torch.arange(batch_size, device=history.device), num_previous - gap]
         return self.ema_model.generate_actions(reference, context, gap, noise=noise)
 
@@ -325,7 +328,7 @@ class RFMPModel(nn.Module):
         batch_size = reference.shape[0]
         if noise is None:
             noise = self.base_distribution.sample((batch_size,), device=reference.device, dtype=reference.dtype)
-        x0 = noise.unsqueeze(1).expand(-1, cfg.horizon, -1).contiguous()
+        x0 = noise.repeat(1, cfg.horizon).view(batch_size, cfg.horizon, -1)
 
         times = fixed_step_times(cfg.ode_solver, cfg.ode_steps) if cfg.ode_solver in FIXED_STEP_SOLVERS else ()
         conditioned = self.vector_field.condition_on(self.embed_observation_vector(reference, context, gap), times)
