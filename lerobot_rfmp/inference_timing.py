@@ -94,7 +94,7 @@ def time_action_chunks(
     batch_sizes = {value.shape[0] for value in observation.values() if isinstance(value, Tensor)}
     if batch_sizes != {1}:
         raise ValueError(f"The observation must have batch size 1. Got batch sizes {sorted(batch_sizes)}.")
-    device = next(iter(observation.values())).device
+    device = next(value.device for value in observation.values() if isinstance(value, Tensor))
     policy.eval()
     times_ms: list[float] = []
     with torch.inference_mode():
