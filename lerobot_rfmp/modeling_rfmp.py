@@ -223,10 +223,17 @@ class RFMPModel(nn.Module):
         )
 
     def encode_observations(
-        self, frames: dict[str, Tensor], perturb: bool = False, generator: torch.Generator | None = None
+        self,
+        frames: dict[str, Tensor],
+        perturb: bool = False,
+        generator: torch.Generator | None = None,
+        images_encoded: bool = False,
     ) -> Tensor:
-        """Features (..., F) of frames given as {key: (..., *feature_shape)}; `perturb` adds the state noise."""
-        parts = [self.image_encoder(frames[key]) for key in self.image_keys]
+        """Features (..., F) of frames given as {key: (..., *feature_shape)}; `perturb` adds the state noise.
+
+        images_encoded: the image entries already hold their `image_encoder` features (..., image_feature_dim).
+        """
+        parts = [frames[key] if images_encoded else self.image_encoder(frames[key]) for key in self.image_keys]
         if self.uses_state:
             parts.append(self.perturb_states(frames[OBS_STATE], generator) if perturb else frames[OBS_STATE])
         if len(parts) == 1:
@@ -252,6 +259,11 @@ class RFMPModel(nn.Module):
         raw = self.vector_field(x.flatten(1), t.unsqueeze(-1), observation_embedding).view_as(x)
         return self.manifold.proju(x, raw)
 
+    def encodes_whole_window(self, window_length: int) -> bool:
+        """Whether training encodes all `window_length` frames of a window rather than only those in use."""
+        frames_in_use = self.config.references_per_sample * (1 + self.config.samples_per_reference)
+        return bool(self.image_keys) and window_length < frames_in_use
+
     def compute_loss(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> Tensor:
         """Riemannian CFM loss, averaged over the valid (reference, draw, chunk step) entries."""
         cfg = self.config
@@ -271,11 +283,17 @@ class RFMPModel(nn.Module):
         num_previous = (positions.unsqueeze(0) - num_before_start).clamp(min=0)  # (B, R)
         gap = sample_context_gap(num_previous.unsqueeze(-1).expand(-1, -1, num_draws), cfg.context_window, generator)
         batch_index = torch.arange(batch_size, device=device).view(-1, 1, 1)
-        # Only the frames in use are encoded; each draw gets its own state noise.
+        # The encoder sees each image once: the frames in use (a reference and a context frame per draw) or, when
+        # they outnumber the window's frames (many references per window), every frame of the window.
+        images_encoded = self.encodes_whole_window(obs_pad.shape[1])
+        if images_encoded:
+            frames.update({key: self.image_encoder(frames[key]) for key in self.image_keys})
+        # Each draw gets its own state noise.
         context = self.encode_observations(
             {key: value[batch_index, positions.view(1, -1, 1) - gap] for key, value in frames.items()},
             perturb=True,
             generator=generator,
+            images_encoded=images_encoded,
         )  # (B, R, K, F)
         reference = self.encode_observations(
             {
@@ -286,6 +304,7 @@ class RFMPModel(nn.Module):
             },
             perturb=True,
             generator=generator,
+            images_encoded=images_encoded,
         ).expand_as(context)
 
         # The chunk of reference j is actions[j : j + horizon].

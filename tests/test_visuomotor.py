@@ -17,14 +17,16 @@ def visuomotor_config(with_state=True, **kwargs) -> RFMPConfig:
     if with_state:
         inputs["observation.state"] = PolicyFeature(FeatureType.STATE, (3,))
     return RFMPConfig(
-        manifold="sphere",
-        device="cpu",
-        input_features=inputs,
-        output_features={"action": PolicyFeature(FeatureType.ACTION, (3,))},
-        references_per_sample=2,
-        context_window=6,
-        references_past_end=2,
-        **kwargs,
+        **{
+            "manifold": "sphere",
+            "device": "cpu",
+            "input_features": inputs,
+            "output_features": {"action": PolicyFeature(FeatureType.ACTION, (3,))},
+            "references_per_sample": 2,
+            "context_window": 6,
+            "references_past_end": 2,
+            **kwargs,
+        }
     )
 
 
@@ -88,6 +90,29 @@ def test_visuomotor_training_and_inference(with_state):
         action = policy.select_action(frame)
     assert action.shape == (2, 3)
     torch.testing.assert_close(action.norm(dim=-1), torch.ones(2), atol=1e-5, rtol=0)
+
+
+def test_training_encodes_the_whole_window_once_when_the_frames_in_use_outnumber_it(monkeypatch):
+    # 4 references x (1 + 3 draws) = 16 frames in use, from a window of 6 + 4 = 10 frames.
+    config = visuomotor_config(references_per_sample=4, samples_per_reference=3, state_noise_std=0.05)
+    policy = RFMPPolicy(config)
+    batch = visuomotor_batch(config)
+    encoded = []
+    policy.model.image_encoder.register_forward_hook(lambda module, args, out: encoded.append(args[0].shape[:-3]))
+
+    def loss_and_encoder_grad():
+        policy.model.zero_grad()
+        loss, _ = policy.forward(batch)
+        loss.backward()
+        return loss.detach(), policy.model.image_encoder.trunk[0].weight.grad.clone()
+
+    assert policy.model.encodes_whole_window(10)
+    whole_window = loss_and_encoder_grad()
+    assert encoded == [(2, 10)]  # each of the 2 windows' 10 frames once
+    monkeypatch.setattr(policy.model, "encodes_whole_window", lambda window_length: False)
+    frames_in_use = loss_and_encoder_grad()
+    assert encoded[1:] == [(2, 4, 3), (2, 4, 1)]  # the context frames of every draw, then the references
+    torch.testing.assert_close(whole_window, frames_in_use, atol=1e-5, rtol=1e-4)
 
 
 def test_each_frame_is_encoded_once_at_inference():
