@@ -173,8 +173,9 @@ class ConditionedVectorField:
         (the last one to 1): the Euler grid of the solver, as `MLPVectorField.condition_on` was given it.
 
         Each step x + h (W_out a + b_out) is one `addmm` on y = x - t b_out, whose b_out W_1 term the first layer's
-        prepared biases hold; x(1) = y + b_out. A step is then 6 tensor operations at batch size 1, about half of
-        the generic solver's with its tangent projection and exponential map.
+        prepared biases hold; x(1) = y + b_out. A step is then one `addmm` and one `silu` per hidden layer and one
+        `addmm` for the output and the step, without the generic solver's scaling, projection and exponential map
+        and their Python wrappers, which cost about as much as the field at batch size 1.
         """
         times = self.folded.times
         first_biases = torch.add(self.folded.euler_first_biases_at_times, self.condition).unbind(0)
