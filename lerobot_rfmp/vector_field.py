@@ -1,5 +1,6 @@
 """The MLP vector field v_theta(x_t, t | o) of RFMP."""
 
+import functools
 import itertools
 from collections.abc import Sequence
 
@@ -152,8 +153,11 @@ class ConditionedVectorField:
     def __init__(self, folded: FoldedWeights, condition_embedding: torch.Tensor):
         self.folded = folded
         self.condition = condition_embedding * folded.first_beta
-        first_biases = torch.add(folded.first_biases_at_times, self.condition).unbind(0)
-        self._first_bias_at = dict(zip(folded.times, first_biases, strict=True))
+
+    @functools.cached_property  # on the first call: `euler_solve` prepares its own first biases
+    def _first_bias_at(self) -> dict[float, torch.Tensor]:
+        first_biases = torch.add(self.folded.first_biases_at_times, self.condition).unbind(0)
+        return dict(zip(self.folded.times, first_biases, strict=True))
 
     def __call__(self, x: torch.Tensor, t: float) -> torch.Tensor:
         """x: (N, state_dim), t: the flow time of every row."""
