@@ -130,12 +130,8 @@ class RFMPPolicy(PreTrainedPolicy):
         history = torch.stack(list(self._history), dim=1)  # (B, n, F)
         reference = history[:, -1]
         batch_size, num_previous = history.shape[0], history.shape[1] - 1
-        # Every row has the same history, so the gap is uniform in {1, ..., limit} for one integer limit: one draw.
-        limit = min(num_previous, self.config.context_window)
-        if limit == 0:
-            gap = torch.zeros(batch_size, dtype=torch.long, device=history.device)
-        else:
-            gap = torch.randint(1, limit + 1, (batch_size,), device=history.device)
+        # Every row has the same history: one integer limit for the whole batch.
+        gap = sample_context_gap(num_previous, self.config.context_window, size=(batch_size,), device=history.device)
         context = history[torch.arange(batch_size, device=history.device), num_previous - gap]
         return self.ema_model.generate_actions(reference, context, gap, noise=noise)
 
@@ -178,11 +174,23 @@ def hold_after_episode_end(values: Tensor, is_pad: Tensor) -> tuple[Tensor, Tens
     return torch.where(after_end, values.gather(1, index), values), num_before_start
 
 
-def sample_context_gap(num_previous: Tensor, context_window: int, generator: torch.Generator | None = None) -> Tensor:
+def sample_context_gap(
+    num_previous: Tensor | int,
+    context_window: int,
+    generator: torch.Generator | None = None,
+    size: tuple[int, ...] = (),
+    device: torch.device | str | None = None,
+) -> Tensor:
     """Gaps tau - c, uniform in {1, ..., min(context_window, num_previous)}; 0 where there is no previous frame.
 
-    num_previous: integer tensor (...,) of the frames available before each reference frame.
+    num_previous: integer tensor (...,) of the frames available before each reference frame, or one int shared by
+        `size` reference frames on `device` (the sampler's case: a single draw, no tensor arithmetic).
     """
+    if isinstance(num_previous, int):
+        limit = min(num_previous, context_window)
+        if limit == 0:
+            return torch.zeros(size, dtype=torch.long, device=device)
+        return torch.randint(1, limit + 1, size, generator=generator, device=device)
     limit = num_previous.clamp(max=context_window)
     u = torch.rand(limit.shape, device=limit.device, generator=generator)
     return torch.where(limit > 0, (u * limit).long().clamp(max=limit - 1) + 1, torch.zeros_like(limit)).long()
