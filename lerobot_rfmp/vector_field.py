@@ -169,7 +169,7 @@ class ConditionedVectorField:
     def _hidden(self, x: torch.Tensor, first_bias: torch.Tensor, t: float) -> torch.Tensor:
         h = x
         for (weight, _, _), bias in zip(self.folded.layers, [first_bias, *self.folded.hidden_biases(t)], strict=True):
-            h = F.silu(torch.addmm(bias, h, weight))
+            h = F.silu(torch.addmm(bias, h, weight), inplace=True)  # on addmm's fresh output: one allocation less
         return h
 
     def euler_solve(self, x0: torch.Tensor) -> torch.Tensor:

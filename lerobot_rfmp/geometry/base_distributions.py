@@ -32,4 +32,4 @@ class ManifoldBaseDistribution:
                 pole = torch.zeros_like(tangent)
                 pole[..., -1] = 1
                 parts.append(self._sphere.expmap(pole, tangent))
-        return torch.cat(parts, dim=-1)
+        return parts[0] if len(parts) == 1 else torch.cat(parts, dim=-1)
