@@ -39,6 +39,20 @@ def test_sphere_distance_is_accurate_at_small_angles():
         assert sphere.logmap(x, y).norm().item() == pytest.approx(angle, rel=1e-3)
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_sphere_exponential_map_is_geoopt_s_at_every_step_length(dtype):
+    sphere, reference = make_manifold("sphere", 3), geoopt.Sphere()
+    x = random_points("sphere", 3, 256, 0).to(dtype)
+    eps = torch.finfo(dtype).eps
+    for length in (0.0, 1e-9, 1e-5, 1e-2, 1.0, 3.0):  # geoopt retracts below 1e-4 (float32) / 1e-7 (float64)
+        u = reference.proju(x, length * torch.randn(256, 3, dtype=dtype, generator=torch.Generator().manual_seed(1)))
+        torch.testing.assert_close(sphere.proju(x, u), reference.proju(x, u), atol=8 * eps, rtol=0)
+        y = sphere.expmap(x, u)
+        torch.testing.assert_close(y, reference.expmap(x, u), atol=8 * eps, rtol=0)
+        assert (y.norm(dim=-1) - 1).abs().max() <= 8 * eps
+    torch.testing.assert_close(sphere.expmap(x, torch.zeros_like(x)), x, atol=0, rtol=0)
+
+
 def test_sphere_parallel_transport_is_an_isometry_along_the_geodesic():
     sphere = make_manifold("sphere", 3)
     x, y = random_points("sphere", 3, 32, 0), random_points("sphere", 3, 32, 1)

@@ -7,6 +7,7 @@ operation broadcasts over the leading dimensions, so an action chunk (..., T_a, 
 """
 
 import functools
+import math
 
 import geoopt
 import torch
@@ -15,11 +16,22 @@ MANIFOLD_NAMES = ("euclidean", "sphere")
 
 
 class Sphere(geoopt.Sphere):
-    """The unit sphere with distances accurate at small angles and exact parallel transport.
+    """The unit sphere with distances accurate at small angles, exact parallel transport, and a cheaper
+    exponential map.
 
     geoopt computes the distance as a clamped ``acos``, which in float32 floors every distance at about 0.014 rad,
     more than a LASA step on S^2. ``atan2`` of the sine and cosine parts is accurate at every angle.
     """
+
+    def proju(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """u - <x, u> x (geoopt's formula in one operation less, without its subspace hook, unused here)."""
+        return torch.addcmul(u, (x * u).sum(dim=-1, keepdim=True), x, value=-1)
+
+    def expmap(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """cos(|u|) x + sin(|u|) / |u| u, with sin(|u|) / |u| as ``sinc``, which is exact at |u| = 0: 6 operations
+        where geoopt computes a retraction beside it for short steps and picks one of the two (12 operations)."""
+        norm = u.norm(dim=-1, keepdim=True)
+        return torch.addcmul(x * torch.cos(norm), u, torch.sinc(norm / math.pi))
 
     def dist(self, x: torch.Tensor, y: torch.Tensor, *, keepdim: bool = False) -> torch.Tensor:
         cos = (x * y).sum(dim=-1, keepdim=True)
