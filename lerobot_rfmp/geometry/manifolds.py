@@ -33,17 +33,21 @@ class Sphere(geoopt.Sphere):
         norm = u.norm(dim=-1, keepdim=True)
         return torch.addcmul(x * torch.cos(norm), u, torch.sinc(norm / math.pi))
 
-    def dist(self, x: torch.Tensor, y: torch.Tensor, *, keepdim: bool = False) -> torch.Tensor:
+    @staticmethod
+    def _tangent_part_and_angle(x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The tangent part of y at x, its norm (the sine of the angle) and the angle, all (..., 1) but the first."""
         cos = (x * y).sum(dim=-1, keepdim=True)
-        sin = (y - cos * x).norm(dim=-1, keepdim=True)
-        angle = torch.atan2(sin, cos)
+        tangent = torch.addcmul(y, cos, x, value=-1)
+        sin = tangent.norm(dim=-1, keepdim=True)
+        return tangent, sin, torch.atan2(sin, cos)
+
+    def dist(self, x: torch.Tensor, y: torch.Tensor, *, keepdim: bool = False) -> torch.Tensor:
+        angle = self._tangent_part_and_angle(x, y)[2]
         return angle if keepdim else angle.squeeze(-1)
 
     def logmap(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        direction = y - (x * y).sum(dim=-1, keepdim=True) * x
-        norm = direction.norm(dim=-1, keepdim=True)
-        angle = self.dist(x, y, keepdim=True)
-        return direction * (angle / norm.clamp_min(torch.finfo(x.dtype).tiny))
+        tangent, sin, angle = self._tangent_part_and_angle(x, y)
+        return tangent * (angle / sin.clamp_min(torch.finfo(x.dtype).tiny))
 
     def transp(self, x: torch.Tensor, y: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         """Parallel transport of ``v`` from ``x`` to ``y`` along the geodesic.
