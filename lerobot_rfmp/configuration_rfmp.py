@@ -59,6 +59,10 @@ class RFMPConfig(PreTrainedConfig):
             normalized units).
         sphere_base_sigma: Standard deviation of the wrapped Gaussian base distribution at the pole
             (0, ..., 0, 1) on sphere factors.
+        sampling_temperature: Scale of the base distribution's sigmas when sampling actions (training always draws
+            from the full base distribution). 1 samples the learned distribution as the paper does; below 1 the
+            starts lie nearer the base mean, where the field is best trained, so the chunks vary less from one replan
+            to the next (smoother motions, fewer late kicks at rest); 0 makes the policy deterministic.
         ode_solver: "euler", "midpoint" or "rk4" (fixed-step, geodesic, any manifold) or "dopri5" (adaptive,
             torchdyn, Euclidean only).
         ode_steps: Number of steps of the fixed-step solvers.
@@ -113,6 +117,7 @@ class RFMPConfig(PreTrainedConfig):
     sphere_base_sigma: float = 0.5
 
     # Inference.
+    sampling_temperature: float = 0.25
     ode_solver: str = "euler"
     ode_steps: int = 10
     ode_atol: float = 1e-4
@@ -163,6 +168,8 @@ class RFMPConfig(PreTrainedConfig):
                 f"end rest at the last frame). Got {self.references_past_end} with hold_final_action="
                 f"{self.hold_final_action}."
             )
+        if self.sampling_temperature < 0:
+            raise ValueError(f"`sampling_temperature` must be >= 0. Got {self.sampling_temperature}.")
         if self.state_noise_std < 0:
             raise ValueError(f"`state_noise_std` must be >= 0. Got {self.state_noise_std}.")
         if self.num_layers < 2:

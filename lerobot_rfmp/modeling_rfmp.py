@@ -354,7 +354,9 @@ class RFMPModel(nn.Module):
         cfg = self.config
         batch_size = reference.shape[0]
         if noise is None:
-            noise = self.base_distribution.sample((batch_size,), device=reference.device, dtype=reference.dtype)
+            noise = self.base_distribution.sample(
+                (batch_size,), temperature=cfg.sampling_temperature, device=reference.device, dtype=reference.dtype
+            )
         x0 = noise.repeat(1, cfg.horizon).view(batch_size, cfg.horizon, -1)
 
         times = fixed_step_times(cfg.ode_solver, cfg.ode_steps) if cfg.ode_solver in FIXED_STEP_SOLVERS else ()

@@ -34,7 +34,10 @@ from run_main_job import run
 
 REPO = Path(__file__).resolve().parent.parent
 POLICIES = ("rfmp", "diffusion")
-POLICY_LABELS = {"rfmp": "RFMP", "diffusion": "DP"}
+# RFMP samples at its config's `sampling_temperature`; the paper samples the full base distribution. Both are
+# evaluated on the same checkpoints, the second as a table row of its own.
+PAPER_SAMPLING = "rfmp_paper_sampling"
+LABELS = {"rfmp": "RFMP", PAPER_SAMPLING: "RFMP, temperature 1 (paper)", "diffusion": "DP"}
 MANIFOLD_LABELS = {"euclidean": "R^2", "sphere": "S^2"}
 RANDOM_STARTS = 20
 
@@ -199,28 +202,39 @@ def evaluate_run(checkpoint: Path, policy: str, experiment: Experiment, seed: in
     }
     obs_type = observation_type(policy, experiment)
     common = {"shape": experiment.shape, "manifold": experiment.manifold, "obs_type": obs_type}
+
+    def evaluate_starts(loaded) -> dict:
+        evaluated = {}
+        for start, seeds in starts.items():
+            rollouts, seconds = run_rollouts(
+                loaded, start=start, seeds=seeds, episode_length=budget.episode_length, **common
+            )
+            evaluated[start] = {
+                "paths": [r.positions.tolist() for r in rollouts],
+                "is_success": [r.is_success for r in rollouts],
+                "metrics": [
+                    rollout_metrics(
+                        r.positions,
+                        r.actions,
+                        demonstrations.positions,
+                        r.demo_index,
+                        experiment.manifold,
+                        dt=1.0 / demonstrations.fps,
+                    )
+                    for r in rollouts
+                ],
+                "select_action_ms_mean": 1e3 * float(seconds.mean()),
+            }
+        return evaluated
+
     loaded = load_policy(checkpoint, device)
     result = {"num_parameters": sum(p.numel() for p in loaded.policy.parameters() if p.requires_grad)}
-    for start, seeds in starts.items():
-        rollouts, seconds = run_rollouts(
-            loaded, start=start, seeds=seeds, episode_length=budget.episode_length, **common
+    result |= evaluate_starts(loaded)
+    if policy == "rfmp":
+        result["sampling_temperature"] = loaded.policy.config.sampling_temperature
+        result[PAPER_SAMPLING] = evaluate_starts(
+            load_policy(checkpoint, device, overrides={"sampling_temperature": 1.0})
         )
-        result[start] = {
-            "paths": [r.positions.tolist() for r in rollouts],
-            "is_success": [r.is_success for r in rollouts],
-            "metrics": [
-                rollout_metrics(
-                    r.positions,
-                    r.actions,
-                    demonstrations.positions,
-                    r.demo_index,
-                    experiment.manifold,
-                    dt=1.0 / demonstrations.fps,
-                )
-                for r in rollouts
-            ],
-            "select_action_ms_mean": 1e3 * float(seconds.mean()),
-        }
     if policy == "rfmp" and experiment.manifold == "euclidean":
         # The paper's solver on the same checkpoint, for the 10-step fixed solver against dopri5.
         adaptive = load_policy(checkpoint, device, overrides={"ode_solver": "dopri5"})
@@ -255,7 +269,10 @@ def run_experiment(
     run_dir = run_directory(output_dir, experiment, policy, seed)
     result_path = run_dir / "result.json"
     if result_path.exists():
-        return json.loads(result_path.read_text())
+        result = json.loads(result_path.read_text())
+        if policy != "rfmp" or PAPER_SAMPLING in result:
+            return result
+        # Evaluated before RFMP sampled at a temperature: evaluate its checkpoint again, do not retrain.
     logs = output_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     repo_id, root = prepare_dataset(policy, experiment, output_dir / "data", logs)
@@ -300,6 +317,13 @@ def summarize(results: list[dict]) -> dict:
         summary.setdefault(experiment.name, {}).setdefault(r["policy"], []).append(r)
     out = {}
     for name, by_policy in summary.items():
+        if "rfmp" in by_policy:
+            # Results from before the temperature existed were sampled at 1: they count for the paper's row only.
+            runs = by_policy.pop("rfmp")
+            by_policy[PAPER_SAMPLING] = [{**r, **r.get(PAPER_SAMPLING, {})} for r in runs]
+            current = [r for r in runs if PAPER_SAMPLING in r]
+            if current:
+                by_policy["rfmp"] = current
         out[name] = {}
         for policy, runs in by_policy.items():
             demo = [m for r in runs for m in r["demo"]["metrics"]]
@@ -341,14 +365,14 @@ METRIC_ROWS = (
 )
 
 
-def policy_table(label: str, *, columns: list[str], experiments: list[Experiment], summary: dict, cell) -> list[str]:
+def policy_table(
+    label: str, *, columns: list[str], experiments: list[Experiment], summary: dict, cell, rows=tuple(LABELS)
+) -> list[str]:
     """A Markdown table, a row per policy and a column per experiment; `cell(stats)` formats one entry."""
     lines = [f"{label}:", "", "| policy | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
-    for policy in POLICIES:
+    for policy in rows:
         stats = [summary.get(e.name, {}).get(policy) for e in experiments]
-        lines.append(
-            f"| {POLICY_LABELS[policy]} | " + " | ".join("n/a" if s is None else cell(s) for s in stats) + " |"
-        )
+        lines.append(f"| {LABELS[policy]} | " + " | ".join("n/a" if s is None else cell(s) for s in stats) + " |")
     return [*lines, ""]
 
 
@@ -378,6 +402,7 @@ def inference_table(summary: dict) -> str:
         experiments=experiments,
         summary=summary,
         cell=lambda s: f"{s['inference_median_ms']:.1f} / {s['inference_p90_ms']:.1f}",
+        rows=POLICIES,  # the temperature does not change the time
     )
     return "\n".join(lines)
 
@@ -424,9 +449,7 @@ def plot_rollouts(results: list[dict], experiments: list[Experiment], path: Path
             demos = load_demonstrations(experiment.shape, experiment.manifold).positions
             draw_rollouts(ax, demos, r["demo"]["paths"] if r else [], r["random"]["paths"] if r else [])
             horizon = "" if experiment.horizon == 8 else f", T_a={experiment.horizon}"
-            ax.set_title(
-                f"{POLICY_LABELS[policy]}: {experiment.label}{horizon}" + ("" if r else " (not run)"), fontsize=9
-            )
+            ax.set_title(f"{LABELS[policy]}: {experiment.label}{horizon}" + ("" if r else " (not run)"), fontsize=9)
     fig.suptitle(title, fontsize=10)
     fig.text(0.5, 0.01, LEGEND + " (first seed)", ha="center", fontsize=8)
     fig.savefig(path, dpi=100, bbox_inches="tight")
@@ -473,6 +496,7 @@ def plot_flows(results: list[dict], output_dir: Path, path: Path) -> bool:
                     features[:1].expand(n, -1),
                     features[1:].expand(n, -1),
                     torch.full((n,), gap),
+                    noise=model.base_distribution.sample((n,)),  # the full base distribution, as in the paper
                     return_trajectory=True,
                 )[:, :, 0]  # (steps + 1, n, D): the chunk's first action
             points = loaded.postprocessor(flow.reshape(-1, flow.shape[-1])).reshape(*flow.shape).numpy()

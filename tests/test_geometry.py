@@ -106,6 +106,18 @@ def test_gaussian_base_distribution_statistics():
     assert samples.mean(dim=0).abs().max() < 0.03
 
 
+@pytest.mark.parametrize("temperature", [0.5, 0.0])
+def test_temperature_scales_the_base_spread_about_its_mean(temperature):
+    generator = torch.Generator().manual_seed(0)
+    base = ManifoldBaseDistribution("euclidean:2,sphere:3", 5, euclidean_sigma=1.0, sphere_sigma=0.5)
+    samples = base.sample((20000,), temperature=temperature, generator=generator, dtype=torch.float64)
+    assert samples[:, :2].std(dim=0).tolist() == pytest.approx([temperature] * 2, rel=0.03, abs=1e-12)
+    pole = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand(20000, 3)
+    tangent = make_manifold("sphere", 3).logmap(pole, samples[:, 2:])
+    assert tangent[:, :2].std(dim=0).tolist() == pytest.approx([0.5 * temperature] * 2, rel=0.03, abs=1e-12)
+    torch.testing.assert_close(samples[:, 2:].norm(dim=-1), torch.ones(20000, dtype=torch.float64))
+
+
 def test_product_base_distribution_samples_each_factor():
     samples = random_points("euclidean:3,sphere:4,euclidean:1", 8, 100, 0)
     torch.testing.assert_close(samples[:, 3:7].norm(dim=-1), torch.ones(100, dtype=torch.float64))

@@ -73,7 +73,8 @@ def test_quick_reproduction_writes_tables_and_figures_and_resumes(tmp_path):
     summary = report["summary"]
     assert set(summary) == set(QUICK_TEST_EXPERIMENTS)
     for name, by_policy in summary.items():
-        assert set(by_policy) == {"rfmp", "diffusion"}, name
+        # RFMP at its sampling temperature and, from the same checkpoint, at the paper's temperature 1.
+        assert set(by_policy) == {"rfmp", "rfmp_paper_sampling", "diffusion"}, name
         for policy, stats in by_policy.items():
             for key in ("dtwd", "ldlj", "mean_squared_jerk"):
                 assert np.isfinite(stats[key]["mean"]) and stats[key]["n"] >= 2, (name, policy, key)
@@ -82,7 +83,7 @@ def test_quick_reproduction_writes_tables_and_figures_and_resumes(tmp_path):
     tables = (tmp_path / "tables.md").read_text()
     for title in ("Table I", "Table II", "Table III", "Table IV"):
         assert title in tables
-    assert "| RFMP |" in tables and "| DP |" in tables
+    assert "| RFMP |" in tables and "| RFMP, temperature 1 (paper) |" in tables and "| DP |" in tables
     for figure in ("fig1_flows.png", "fig2_trajectory.png", "fig3_horizon.png", "fig5_visuomotor.png"):
         assert (tmp_path / figure).stat().st_size > 10_000, figure
 

@@ -53,6 +53,7 @@ def training_batch(config: RFMPConfig, batch_size=4, seed=0) -> dict[str, torch.
         ({"manifold": "torus"}, "Unknown manifold 'torus'"),
         ({"context_window": 0}, "`context_window` must be a positive integer"),
         ({"ema_decay": 1.0}, "`ema_decay` must be in"),
+        ({"sampling_temperature": -0.1}, "`sampling_temperature` must be >= 0"),
         ({"manifold": "euclidean:3,sphere:4"}, "per-factor normalization"),
     ],
 )
@@ -195,6 +196,19 @@ def test_sphere_chunks_stay_on_the_sphere():
     chunk = policy.predict_action_chunk({"observation.state": random_states("sphere", 64)})
     assert chunk.shape == (64, 8, 3)
     assert (chunk.norm(dim=-1) - 1).abs().max() < 1e-5
+
+
+@pytest.mark.parametrize("manifold", ["euclidean", "sphere"])
+def test_sampling_temperature_sets_the_spread_of_the_chunks(manifold):
+    state = random_states(manifold, 1).expand(256, -1)
+    spreads = []
+    for temperature in (1.0, 0.5, 0.0):
+        policy = RFMPPolicy(make_config(manifold, sampling_temperature=temperature)).eval()
+        torch.manual_seed(0)
+        policy.load_state_dict(RFMPPolicy(make_config(manifold)).state_dict())
+        spreads.append(policy.predict_action_chunk({"observation.state": state}).std(dim=0).max().item())
+    # The same field from the same history: a colder base sample gives closer chunks, a deterministic one at 0.
+    assert spreads[0] > spreads[1] > 0 and spreads[2] < 1e-6
 
 
 def test_changing_batch_size_without_reset_is_an_error():

@@ -19,15 +19,23 @@ class ManifoldBaseDistribution:
         self.sphere_sigma = sphere_sigma
         self._sphere = Sphere()
 
-    def sample(self, shape: tuple[int, ...], *, generator: torch.Generator | None = None, device=None, dtype=None):
-        """Base points of shape (*shape, dim)."""
+    def sample(
+        self,
+        shape: tuple[int, ...],
+        *,
+        temperature: float = 1.0,
+        generator: torch.Generator | None = None,
+        device=None,
+        dtype=None,
+    ):
+        """Base points of shape (*shape, dim); `temperature` scales every sigma (0 gives the mean: 0 or the pole)."""
         eps = torch.randn((*shape, self.dim), generator=generator, device=device, dtype=dtype)
         parts = []
         for name, part in self.factors:
             if name == "euclidean":
-                parts.append(self.euclidean_sigma * eps[..., part])
+                parts.append(temperature * self.euclidean_sigma * eps[..., part])
             else:
-                tangent = self.sphere_sigma * eps[..., part]
+                tangent = temperature * self.sphere_sigma * eps[..., part]
                 tangent[..., -1] = 0  # tangent space at the pole e
                 pole = torch.zeros_like(tangent)
                 pole[..., -1] = 1
