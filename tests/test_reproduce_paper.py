@@ -65,6 +65,37 @@ def test_both_policies_see_the_same_information():
             assert obs == {"rfmp": "state", "diffusion": "environment_state_agent_pos"}
 
 
+def evaluated_starts(dtwd: float) -> dict:
+    metrics = {"dtwd": dtwd, "ldlj": -20.0, "mean_squared_jerk": 1e7, "fraction_on_manifold": 1.0}
+    return {start: {"metrics": [metrics], "is_success": [True]} for start in ("demo", "random")}
+
+
+def rfmp_result(seed: int, dtwd: float, paper_sampling_dtwd: float | None) -> dict:
+    """An RFMP run's result.json: from before the sampling temperature (`paper_sampling_dtwd` None, the rollouts
+    sampled at 1) or after it (the rollouts at the config's temperature, and at 1 under "rfmp_paper_sampling")."""
+    result = {
+        "experiment": {"shape": "Sshape", "manifold": "euclidean"},
+        "policy": "rfmp",
+        "seed": seed,
+        "inference": {"median_ms": 1.0, "p90_ms": 1.2},
+        "num_parameters": 10,
+        "train_wall_s": 1.0,
+        "train_steps": 5,
+        "batch_size": 3,
+    } | evaluated_starts(dtwd)
+    if paper_sampling_dtwd is not None:
+        result["rfmp_paper_sampling"] = evaluated_starts(paper_sampling_dtwd)
+    return result
+
+
+def test_results_from_before_the_temperature_count_for_the_paper_s_row_only():
+    results = [rfmp_result(0, 1.5, None), rfmp_result(1, 0.5, 1.0)]
+    summary = reproduce_paper.summarize(results)["sshape_euclidean_ta8"]
+    assert summary["rfmp"]["seeds"] == [1] and summary["rfmp"]["dtwd"]["mean"] == 0.5
+    paper = summary["rfmp_paper_sampling"]
+    assert paper["seeds"] == [0, 1] and paper["dtwd"]["mean"] == pytest.approx(1.25)
+
+
 @pytest.mark.slow
 def test_quick_reproduction_writes_tables_and_figures_and_resumes(tmp_path):
     output = reproduce(tmp_path)
