@@ -50,6 +50,8 @@ class Experiment:
     manifold: str
     horizon: int = 8
     visuomotor: bool = False
+    rfmp_steps: int | None = None
+    """RFMP's training steps where the config's are too few for the dataset; None keeps the config's."""
 
     @property
     def name(self) -> str:
@@ -65,7 +67,9 @@ TABLES = {
     "trajectory": [
         Experiment("Sshape", "euclidean"),
         Experiment("Sshape", "sphere"),
-        Experiment("WShape", "sphere"),
+        # At the configs' 5000 steps RFMP has not learned W's wide-arc demonstration (DTWD 8.2 from its start,
+        # seed 0); at 20000 it has (3.5), in about the wall time of DP's run on W.
+        Experiment("WShape", "sphere", rfmp_steps=20_000),
         Experiment("Multi_L", "sphere"),
     ],
     "horizon": [Experiment("Sshape", m, h) for m in ("euclidean", "sphere") for h in (2, 4, 8)],
@@ -173,8 +177,9 @@ def train_command(
             command.append(f"--policy.down_dims=[{','.join(map(str, down_dims[:levels]))}]")
         if budget.diffusion_inference_steps is not None:
             command.append(f"--policy.num_inference_steps={budget.diffusion_inference_steps}")
-    if budget.steps is not None:
-        command += [f"--steps={budget.steps}", f"--save_freq={budget.steps}", f"--log_freq={budget.steps}"]
+    steps = budget.steps if budget.steps is not None or policy != "rfmp" else experiment.rfmp_steps
+    if steps is not None:
+        command += [f"--steps={steps}", f"--save_freq={steps}", f"--log_freq={steps}"]
     if budget.batch_size is not None:
         command.append(f"--batch_size={budget.batch_size}")
     if budget.num_workers is not None:

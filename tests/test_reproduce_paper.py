@@ -55,6 +55,21 @@ def test_short_horizons_keep_the_diffusion_unet_valid(tmp_path):
     assert any(part.endswith("configs/rfmp_lasa_sshape_sphere.json") for part in rfmp)
 
 
+def test_rfmp_trains_longer_only_where_the_experiment_says_so(tmp_path):
+    def steps(policy: str, experiment, budget) -> list[str]:
+        command = reproduce_paper.train_command(
+            policy, experiment, 0, "lasa/x", tmp_path, tmp_path / "train", budget, "cpu"
+        )
+        return [part for part in command if part.startswith(("--steps=", "--save_freq="))]
+
+    wshape = next(e for e in reproduce_paper.TABLES["trajectory"] if e.shape == "WShape")
+    assert steps("rfmp", wshape, Budget()) == ["--steps=20000", "--save_freq=20000"]
+    assert steps("diffusion", wshape, Budget()) == []
+    assert steps("rfmp", Experiment("Sshape", "sphere"), Budget()) == []
+    # --steps on the command line sets every run of the call.
+    assert steps("rfmp", wshape, Budget(steps=10)) == ["--steps=10", "--save_freq=10"]
+
+
 def test_both_policies_see_the_same_information():
     for experiment in (Experiment("Sshape", "euclidean"), Experiment("JShape", "euclidean", visuomotor=True)):
         variants = {p: reproduce_paper.dataset_variant(p, experiment)[0] for p in ("rfmp", "diffusion")}
