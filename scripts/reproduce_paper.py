@@ -67,8 +67,8 @@ TABLES = {
     "trajectory": [
         Experiment("Sshape", "euclidean"),
         Experiment("Sshape", "sphere"),
-        # At the configs' 5000 steps RFMP has not learned W's wide-arc demonstration (DTWD 8.2 from its start,
-        # seed 0); at 20000 it has (3.5), in about the wall time of DP's run on W.
+        # At the configs' 5000 steps RFMP has not learned W's wide-arc demonstration (DTWD 8.2 from its start, DP
+        # 3.2); at 20000 it has (2.9-4.5 over three seeds), in about the wall time of DP's runs on W.
         Experiment("WShape", "sphere", rfmp_steps=20_000),
         Experiment("Multi_L", "sphere"),
     ],
