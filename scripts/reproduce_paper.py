@@ -177,7 +177,8 @@ def train_command(
             command.append(f"--policy.down_dims=[{','.join(map(str, down_dims[:levels]))}]")
         if budget.diffusion_inference_steps is not None:
             command.append(f"--policy.num_inference_steps={budget.diffusion_inference_steps}")
-    steps = budget.steps if budget.steps is not None or policy != "rfmp" else experiment.rfmp_steps
+    steps = experiment.rfmp_steps if policy == "rfmp" else None
+    steps = budget.steps if budget.steps is not None else steps
     if steps is not None:
         command += [f"--steps={steps}", f"--save_freq={steps}", f"--log_freq={steps}"]
     if budget.batch_size is not None:
