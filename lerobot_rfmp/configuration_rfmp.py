@@ -7,6 +7,45 @@ from lerobot.optim import AdamConfig
 
 from .geometry.manifolds import factor_slices, parse_manifold_spec
 from .geometry.ode_solvers import FIXED_STEP_SOLVERS, ODE_SOLVERS
+from .validation import (
+    AT_LEAST_ONE,
+    NON_NEGATIVE,
+    POSITIVE,
+    Interval,
+    check_numeric_settings,
+    config_errors_logged,
+    dataclass_settings,
+)
+
+# The valid values of RFMPConfig's numeric fields; every other number only has to be finite.
+SETTING_INTERVALS = {
+    **dict.fromkeys(
+        (
+            "horizon",
+            "n_action_steps",
+            "context_window",
+            "references_per_sample",
+            "samples_per_reference",
+            "observation_stride",
+            "image_feature_dim",
+            "spatial_softmax_num_keypoints",
+            "hidden_dim",
+            "ode_steps",
+        ),
+        AT_LEAST_ONE,
+    ),
+    "num_layers": Interval(2),  # an input and an output layer
+    "image_encoder_stages": Interval(1, 4),  # ResNet-18's four stages
+    **dict.fromkeys(("references_past_end", "state_noise_std", "sampling_temperature"), NON_NEGATIVE),
+    **dict.fromkeys(
+        ("euclidean_base_sigma", "sphere_base_sigma", "ode_atol", "ode_rtol", "manifold_atol", "optimizer_lr"),
+        POSITIVE,
+    ),
+    "ema_decay": Interval(0, 1, high_included=False),
+    "optimizer_betas": Interval(0, 1, high_included=False),
+    "optimizer_eps": POSITIVE,
+    "optimizer_weight_decay": NON_NEGATIVE,
+}
 
 
 @PreTrainedConfig.register_subclass("rfmp")
@@ -35,9 +74,13 @@ class RFMPConfig(PreTrainedConfig):
         context_window: The context observation is drawn from the last `context_window` observations before the
             reference one (the gap is 1 to `context_window` steps). A window at least as long as the episodes is
             the paper's "full history".
-        references_per_sample: Consecutive reference frames used from each loaded window. Each one trains on its
-            own action chunk, so one loaded sample yields this many chunks.
+        references_per_sample: Reference frames used from each loaded window, `observation_stride` frames apart.
+            Each one trains on its own action chunk, so one loaded sample yields this many chunks.
         samples_per_reference: Draws of (flow time, base sample, context frame) per reference frame.
+        observation_stride: Frames between consecutive observations of a training window: references and context
+            frames lie on this grid, and so do the context gaps at inference. Above 1 a window covers the same span
+            with fewer observations, which is what makes visuomotor training affordable (each observation is one
+            decoded and encoded image); `context_window` must be a multiple of it.
         hold_final_action: Past the end of an episode, train the chunk to hold the last action (the demonstration
             has come to rest, so the policy learns to stay at the goal). When False, those padded steps are masked
             out of the loss.
@@ -51,6 +94,9 @@ class RFMPConfig(PreTrainedConfig):
             images always uses the state).
         image_feature_dim: Size of the features of one image (a linear layer after the keypoints).
         spatial_softmax_num_keypoints: Number of spatial-softmax keypoints of the image encoder.
+        image_encoder_stages: Residual stages of ResNet-18 kept in the image encoder, 1 to 4. 4 is the full trunk of
+            the paper and of Diffusion Policy; on 48x48 frames its last stages see 3x3 and 2x2 maps, and a trunk cut
+            after stage 2 (a 6x6 map) or 1 (12x12) keeps the keypoints' resolution at a fraction of the cost.
         pretrained_backbone_weights: Path of a local torchvision ResNet-18 state dict to start the image encoder
             from; None starts from random weights (nothing is downloaded).
         hidden_dim: Width of the MLP vector field.
@@ -98,6 +144,7 @@ class RFMPConfig(PreTrainedConfig):
     # Training signal per loaded sample.
     references_per_sample: int = 150
     samples_per_reference: int = 3
+    observation_stride: int = 1
     hold_final_action: bool = True
     references_past_end: int = 100
     state_noise_std: float = 0.06
@@ -106,6 +153,7 @@ class RFMPConfig(PreTrainedConfig):
     use_state: bool = True
     image_feature_dim: int = 64
     spatial_softmax_num_keypoints: int = 32
+    image_encoder_stages: int = 4
     pretrained_backbone_weights: str | None = None
 
     # Vector field.
@@ -133,47 +181,40 @@ class RFMPConfig(PreTrainedConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        factors = parse_manifold_spec(self.manifold)
-        if any(name == "sphere" for name, _ in factors):
-            if len(factors) > 1:
-                raise ValueError(
-                    "Product manifolds with sphere factors need per-factor normalization, which RFMP does not "
-                    f"provide yet. Got manifold='{self.manifold}'."
-                )
+        with config_errors_logged("RFMPConfig"):
+            self.check_settings()
+        if any(name == "sphere" for name, _ in parse_manifold_spec(self.manifold)):
             # Per-dimension scaling takes unit vectors off the sphere.
             self.normalization_mapping = {
                 **self.normalization_mapping,
                 "STATE": NormalizationMode.IDENTITY,
                 "ACTION": NormalizationMode.IDENTITY,
             }
-        for name in (
-            "horizon",
-            "n_action_steps",
-            "context_window",
-            "references_per_sample",
-            "samples_per_reference",
-            "hidden_dim",
-            "ode_steps",
-        ):
-            if getattr(self, name) < 1:
-                raise ValueError(f"`{name}` must be a positive integer. Got {getattr(self, name)}.")
+
+    def check_settings(self) -> None:
+        """Raise ValueError naming the first setting that is invalid (the policy checks again before sampling)."""
+        check_numeric_settings(dataclass_settings(self), SETTING_INTERVALS)
+        factors = parse_manifold_spec(self.manifold)
+        if any(name == "sphere" for name, _ in factors) and len(factors) > 1:
+            raise ValueError(
+                "Product manifolds with sphere factors need per-factor normalization, which RFMP does not "
+                f"provide yet. Got manifold='{self.manifold}'."
+            )
+        if self.context_window % self.observation_stride:
+            raise ValueError(
+                f"`context_window` ({self.context_window}) must be a multiple of `observation_stride` "
+                f"({self.observation_stride}): context frames lie on the stride's grid."
+            )
         if self.n_action_steps > self.horizon:
             raise ValueError(
                 f"`n_action_steps` ({self.n_action_steps}) cannot exceed the prediction `horizon` ({self.horizon}): "
                 "a chunk only holds `horizon` actions."
             )
-        if self.references_past_end < 0 or (self.references_past_end > 0 and not self.hold_final_action):
+        if self.references_past_end > 0 and not self.hold_final_action:
             raise ValueError(
-                "`references_past_end` must be >= 0, and 0 unless `hold_final_action` is set (references past the "
-                f"end rest at the last frame). Got {self.references_past_end} with hold_final_action="
-                f"{self.hold_final_action}."
+                "`references_past_end` must be 0 unless `hold_final_action` is set (references past the end rest "
+                f"at the last frame). Got {self.references_past_end} with hold_final_action=False."
             )
-        if self.sampling_temperature < 0:
-            raise ValueError(f"`sampling_temperature` must be >= 0. Got {self.sampling_temperature}.")
-        if self.state_noise_std < 0:
-            raise ValueError(f"`state_noise_std` must be >= 0. Got {self.state_noise_std}.")
-        if self.num_layers < 2:
-            raise ValueError(f"`num_layers` must be at least 2 (input and output layers). Got {self.num_layers}.")
         if self.ode_solver not in ODE_SOLVERS:
             raise ValueError(f"`ode_solver` must be one of {ODE_SOLVERS}. Got {self.ode_solver}.")
         if self.ode_solver == "dopri5" and (len(factors) > 1 or factors[0][0] != "euclidean"):
@@ -181,8 +222,6 @@ class RFMPConfig(PreTrainedConfig):
                 f"The 'dopri5' solver only integrates on Euclidean spaces; use one of {FIXED_STEP_SOLVERS} on "
                 f"manifold='{self.manifold}'."
             )
-        if not 0.0 <= self.ema_decay < 1.0:
-            raise ValueError(f"`ema_decay` must be in [0, 1). Got {self.ema_decay}.")
 
     def get_optimizer_preset(self) -> AdamConfig:
         return AdamConfig(
@@ -227,16 +266,17 @@ class RFMPConfig(PreTrainedConfig):
 
     @property
     def observation_delta_indices(self) -> list:
-        # `references_per_sample` consecutive references ending `references_past_end` steps after the sampled
-        # frame, each with `context_window` frames behind it.
-        last_reference = self.references_past_end
-        return list(range(last_reference + 1 - self.context_window - self.references_per_sample, last_reference + 1))
+        # `references_per_sample` references `observation_stride` frames apart, the last one `references_past_end`
+        # steps after the sampled frame, the first one with `context_window` frames behind it.
+        stride, last_reference = self.observation_stride, self.references_past_end
+        num_observations = self.context_window // stride + self.references_per_sample
+        return list(range(last_reference - stride * (num_observations - 1), last_reference + 1, stride))
 
     @property
     def action_delta_indices(self) -> list:
-        # The chunks of all reference frames of the window.
-        last_reference = self.references_past_end
-        return list(range(last_reference + 1 - self.references_per_sample, last_reference + self.horizon))
+        # Every frame from the first reference to the end of the last reference's chunk.
+        first_reference = self.references_past_end - self.observation_stride * (self.references_per_sample - 1)
+        return list(range(first_reference, self.references_past_end + self.horizon))
 
     @property
     def reward_delta_indices(self) -> None:

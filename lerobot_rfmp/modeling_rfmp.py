@@ -3,10 +3,13 @@
 The policy class is thin (history, action queue, input checks, EMA); `RFMPModel` owns the loss and the sampling.
 """
 
+import contextvars
 import copy
 from collections import deque
+from pathlib import Path
 
 import geoopt
+import numpy as np
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
@@ -18,8 +21,34 @@ from .geometry.geodesic_path import GeodesicProbabilityPath
 from .geometry.manifolds import check_point_on_manifold, make_manifold
 from .geometry.ode_solvers import FIXED_STEP_SOLVERS, fixed_step_times, solve_flow
 from .hub import check_policy_config, check_push_settings, policy_model_card
+from .validation import config_errors_logged
 from .vector_field import MLPVectorField
 from .vision import ImageEncoder
+
+
+# Config fields the networks, the base distribution and the history are built from, and those that a built policy
+# reads at every prediction (changes to the others are ignored by a built policy or only matter in training).
+STRUCTURAL_SETTINGS = (
+    "input_features",
+    "output_features",
+    "manifold",
+    "horizon",
+    "context_window",
+    "observation_stride",
+    "use_state",
+    "image_feature_dim",
+    "spatial_softmax_num_keypoints",
+    "image_encoder_stages",
+    "hidden_dim",
+    "num_layers",
+    "euclidean_base_sigma",
+    "sphere_base_sigma",
+)
+SAMPLING_SETTINGS = ("sampling_temperature", "ode_solver", "ode_steps", "ode_atol", "ode_rtol", "manifold_atol")
+
+# True while `RFMPPolicy.from_pretrained` builds a policy: its weights then come from the checkpoint, so the
+# training-time `pretrained_backbone_weights` file is not read (it need not exist where the checkpoint is loaded).
+_LOADING_CHECKPOINT = contextvars.ContextVar("rfmp_loading_checkpoint", default=False)
 
 
 class RFMPPolicy(PreTrainedPolicy):
@@ -42,11 +71,22 @@ class RFMPPolicy(PreTrainedPolicy):
         self.model = RFMPModel(config)
         # The averaged weights are saved with the checkpoint and used for every prediction.
         self.ema_model = copy.deepcopy(self.model).requires_grad_(False)
+        self.ema_model.config = config  # one config, so that changes of the sampling settings reach the sampler
+        self._built_with = {name: copy.deepcopy(getattr(config, name)) for name in STRUCTURAL_SETTINGS}
         self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
         # Training draws come from a generator seeded by (training_seed, update count), not from the global RNG:
         # a resumed run then draws exactly what the uninterrupted one would have.
         self.register_buffer("training_seed", torch.randint(0, 2**62, (), dtype=torch.long))
         self.reset()
+
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path: str | Path, **kwargs) -> "RFMPPolicy":
+        """LeRobot's loading, with every weight from the checkpoint (see `_LOADING_CHECKPOINT`)."""
+        token = _LOADING_CHECKPOINT.set(True)
+        try:
+            return super().from_pretrained(pretrained_name_or_path, **kwargs)
+        finally:
+            _LOADING_CHECKPOINT.reset(token)
 
     def get_optim_params(self) -> dict:
         # Called once at the start of every training run: fail before training, not at the final push.
@@ -111,6 +151,7 @@ class RFMPPolicy(PreTrainedPolicy):
 
     def _observe(self, batch: dict[str, Tensor]) -> None:
         self._check_present(batch, self.model.observation_keys, "observation")
+        batch = {key: self._as_model_input(key, batch[key]) for key in self.model.observation_keys}
         if self.model.uses_state:
             state = batch[OBS_STATE]
             expected = self.config.robot_state_feature.shape[0]
@@ -126,14 +167,48 @@ class RFMPPolicy(PreTrainedPolicy):
             )
         self._history.append(self.ema_model.encode_observations(batch))
 
+    def _as_model_input(self, key: str, value) -> Tensor:
+        """An observation as a float32 tensor on the policy's device with a batch dimension: NumPy arrays, other
+        real dtypes and a single unbatched frame (as LeRobot's preprocessor would batch it) are accepted."""
+        if not isinstance(value, Tensor | np.ndarray):
+            raise ValueError(f"'{key}' must be a torch tensor or a NumPy array. Got {type(value).__name__}.")
+        value = torch.as_tensor(value)
+        if value.is_complex() or value.dtype == torch.bool:
+            raise ValueError(f"'{key}' must hold real numbers. Got dtype {value.dtype}.")
+        frame_dims = 1 if key == OBS_STATE else 3
+        if value.ndim == frame_dims:
+            value = value.unsqueeze(0)
+        if value.ndim > 0 and value.shape[0] == 0:
+            raise ValueError(f"'{key}' holds an empty batch: pass at least one observation.")
+        return value.to(device=self.ema_updates.device, dtype=torch.float32)
+
+    def _check_config_unchanged(self) -> None:
+        """Sampling settings may change between calls; what the networks were built with may not."""
+        changed = [name for name, value in self._built_with.items() if getattr(self.config, name) != value]
+        if changed:
+            raise ValueError(
+                f"{changed} of the policy's config changed after the policy was built, which its networks cannot "
+                "follow: build a new policy with the new config. Settings that may change at any time: "
+                f"{', '.join(SAMPLING_SETTINGS)}; n_action_steps from the next reset()."
+            )
+        with config_errors_logged("RFMPConfig"):
+            self.config.check_settings()
+
     def _predict_from_history(self, noise: Tensor | None) -> Tensor:
+        self._check_config_unchanged()
         history = torch.stack(list(self._history), dim=1)  # (B, n, F)
         reference = history[:, -1]
         batch_size, num_previous = history.shape[0], history.shape[1] - 1
-        # Every row has the same history: one integer limit for the whole batch.
-        gap = sample_context_gap(num_previous, self.config.context_window, size=(batch_size,), device=history.device)
+        # Gaps on the training windows' grid of `observation_stride` frames. Every row has the same history: one
+        # integer limit for the whole batch.
+        stride = self.config.observation_stride
+        gap = stride * sample_context_gap(
+            num_previous // stride, self.config.context_window // stride, size=(batch_size,), device=history.device
+        )
         context = history[torch.arange(batch_size, device=history.device), num_previous - gap]
-        return self.ema_model.generate_actions(reference, context, gap, noise=noise)
+        # Under mixed precision only the image encoder runs in the lower precision, never the solve.
+        with torch.autocast(history.device.type, enabled=False):
+            return self.ema_model.generate_actions(reference, context, gap, noise=noise)
 
     @staticmethod
     def _check_present(batch: dict[str, Tensor], keys, what: str) -> None:
@@ -218,7 +293,8 @@ class RFMPModel(nn.Module):
                 tuple(config.image_features[self.image_keys[0]].shape),
                 config.spatial_softmax_num_keypoints,
                 config.image_feature_dim,
-                config.pretrained_backbone_weights,
+                stages=config.image_encoder_stages,
+                pretrained_weights=None if _LOADING_CHECKPOINT.get() else config.pretrained_backbone_weights,
             )
         self.feature_dim = len(self.image_keys) * config.image_feature_dim + (
             config.robot_state_feature.shape[0] if self.uses_state else 0
@@ -278,6 +354,7 @@ class RFMPModel(nn.Module):
         obs_pad = batch[f"{self.observation_keys[0]}_is_pad"]
         actions, action_pad = batch[ACTION], batch[f"{ACTION}_is_pad"]
         batch_size, num_refs, num_draws = obs_pad.shape[0], cfg.references_per_sample, cfg.samples_per_reference
+        stride, num_context = cfg.observation_stride, cfg.context_window // cfg.observation_stride
         device = obs_pad.device
 
         frames = {}
@@ -285,11 +362,12 @@ class RFMPModel(nn.Module):
             frames[key], num_before_start = hold_after_episode_end(batch[key], obs_pad)
         actions, _ = hold_after_episode_end(actions, action_pad)
 
-        # Reference j sits at window position W + j and needs a frame inside the episode or after its end.
-        positions = cfg.context_window + torch.arange(num_refs, device=device)
+        # Observations are `stride` frames apart. Reference j sits at window position C + j, with C = W / stride
+        # observations of context behind the first one, and needs a frame inside the episode or after its end.
+        positions = num_context + torch.arange(num_refs, device=device)
         ref_valid = positions.unsqueeze(0) >= num_before_start  # (B, R)
         num_previous = (positions.unsqueeze(0) - num_before_start).clamp(min=0)  # (B, R)
-        gap = sample_context_gap(num_previous.unsqueeze(-1).expand(-1, -1, num_draws), cfg.context_window, generator)
+        gap = sample_context_gap(num_previous.unsqueeze(-1).expand(-1, -1, num_draws), num_context, generator)
         batch_index = torch.arange(batch_size, device=device).view(-1, 1, 1)
         # The encoder sees each image once: the frames in use (a reference and a context frame per draw) or, when
         # they outnumber the window's frames (many references per window), every frame of the window.
@@ -315,27 +393,29 @@ class RFMPModel(nn.Module):
             images_encoded=images_encoded,
         ).expand_as(context)
 
-        # The chunk of reference j is actions[j : j + horizon].
-        x1 = actions.unfold(1, cfg.horizon, 1).transpose(-1, -2)  # (B, R, T_a, D)
+        # The chunk of reference j is actions[stride * j : stride * j + horizon].
+        x1 = actions.unfold(1, cfg.horizon, 1)[:, ::stride].transpose(-1, -2)  # (B, R, T_a, D)
         step_valid = ref_valid.unsqueeze(-1).expand(-1, -1, cfg.horizon)
         if not cfg.hold_final_action:
-            step_valid = step_valid & ~action_pad.unfold(1, cfg.horizon, 1)
+            step_valid = step_valid & ~action_pad.unfold(1, cfg.horizon, 1)[:, ::stride]
         x1 = x1.unsqueeze(2).expand(-1, -1, num_draws, -1, -1).reshape(-1, cfg.horizon, self.action_dim)
         mask = step_valid.unsqueeze(2).expand(-1, -1, num_draws, -1).reshape(-1, cfg.horizon)
 
-        num_samples = x1.shape[0]
-        # One base draw per chunk, copied into every slot (paper, Sec. III-A).
-        x0 = self.base_distribution.sample(
-            (num_samples, 1), generator=generator, device=device, dtype=x1.dtype
-        ).expand_as(x1)
-        t = torch.rand(num_samples, device=device, dtype=x1.dtype, generator=generator)
-        xt, ut = self.path.sample_location_and_conditional_flow(x0, x1, t.view(-1, 1))
-        embedding = self.embed_observation_vector(
-            reference.reshape(num_samples, -1), context.reshape(num_samples, -1), gap.reshape(num_samples)
-        )
-        vt = self.velocity(xt, t, embedding)
-        squared_error = ((vt - ut) ** 2).sum(dim=-1)  # metric norm: the embedding's inner product
-        return (squared_error * mask).sum() / mask.sum().clamp(min=1)
+        # Mixed precision is for the image encoder: the flow on the manifold stays in float32.
+        with torch.autocast(device.type, enabled=False):
+            num_samples = x1.shape[0]
+            # One base draw per chunk, copied into every slot (paper, Sec. III-A).
+            x0 = self.base_distribution.sample(
+                (num_samples, 1), generator=generator, device=device, dtype=x1.dtype
+            ).expand_as(x1)
+            t = torch.rand(num_samples, device=device, dtype=x1.dtype, generator=generator)
+            xt, ut = self.path.sample_location_and_conditional_flow(x0, x1, t.view(-1, 1))
+            embedding = self.embed_observation_vector(
+                reference.reshape(num_samples, -1), context.reshape(num_samples, -1), stride * gap.reshape(num_samples)
+            )
+            vt = self.velocity(xt, t, embedding)
+            squared_error = ((vt - ut) ** 2).sum(dim=-1)  # metric norm: the embedding's inner product
+            return (squared_error * mask).sum() / mask.sum().clamp(min=1)
 
     def generate_actions(
         self,

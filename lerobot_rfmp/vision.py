@@ -1,7 +1,7 @@
 """The image encoder of visuomotor RFMP: a ResNet-18 trunk with GroupNorm and spatial-softmax keypoints.
 
 As in Diffusion Policy (Chi et al., 2023) and the RFMP paper: torchvision's ResNet-18 without its global average
-pooling and classifier, BatchNorm replaced by GroupNorm (about 16 channels a group, since small batches of highly
+pooling and classifier (optionally cut after its first one to three residual stages), BatchNorm replaced by GroupNorm (about 16 channels a group, since small batches of highly
 correlated frames make batch statistics unreliable), and spatial-softmax keypoints (Levine et al., 2016) as the
 pooling, trained end-to-end with the vector field. No weights are downloaded: the trunk starts from random weights
 or from a local torchvision ResNet-18 state dict.
@@ -39,6 +39,7 @@ class ImageEncoder(nn.Module):
         image_shape: (3, H, W) of the input frames.
         num_keypoints: Number of spatial-softmax keypoints.
         feature_dim: Size of the output features (a linear layer and ReLU after the keypoints).
+        stages: Residual stages of ResNet-18 kept, 1 to 4 (4: the whole trunk).
         pretrained_weights: Optional path of a local torchvision ResNet-18 state dict; its BatchNorm entries are
             skipped, since the trunk has GroupNorm instead.
     """
@@ -48,6 +49,7 @@ class ImageEncoder(nn.Module):
         image_shape: tuple[int, int, int],
         num_keypoints: int,
         feature_dim: int,
+        stages: int = 4,
         pretrained_weights: str | Path | None = None,
     ):
         super().__init__()
@@ -59,7 +61,8 @@ class ImageEncoder(nn.Module):
             if not any(k.startswith("conv1") for k in compatible):
                 raise ValueError(f"{pretrained_weights} holds no ResNet-18 weights (no 'conv1' entry).")
             resnet.load_state_dict(compatible, strict=False)
-        self.trunk = nn.Sequential(*list(resnet.children())[:-2])  # without avgpool and fc
+        # The stem (conv1, norm, ReLU, max pool), then `stages` of layer1 ... layer4; never avgpool and fc.
+        self.trunk = nn.Sequential(*list(resnet.children())[: 4 + stages])
         with torch.no_grad():
             _, channels, height, width = self.trunk(torch.zeros(1, *image_shape)).shape
         self.pool = SpatialSoftmax(channels, num_keypoints, height, width)
@@ -67,6 +70,9 @@ class ImageEncoder(nn.Module):
         self.image_shape = tuple(image_shape)
 
     def forward(self, images: Tensor) -> Tensor:
+        """Under autocast (mixed precision) the trunk runs in the lower precision, the keypoints in float32."""
         leading = images.shape[:-3]
-        keypoints = self.pool(self.trunk(images.reshape(-1, *self.image_shape)))
-        return self.head(keypoints.flatten(1)).view(*leading, -1)
+        maps = self.trunk(images.reshape(-1, *self.image_shape))
+        with torch.autocast(maps.device.type, enabled=False):
+            keypoints = self.pool(maps.float())
+            return self.head(keypoints.flatten(1)).view(*leading, -1)

@@ -6,9 +6,10 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
 
-from lerobot_rfmp.envs.lasa_env import DEFAULT_EPISODE_LENGTH, LASA_GYM_ID, OBS_TYPES, STARTS
-from lerobot_rfmp.lasa import load_demonstrations
+from lerobot_rfmp.envs.lasa_env import DEFAULT_EPISODE_LENGTH, LASA_GYM_ID, OBS_TYPES, SETTING_INTERVALS, STARTS
+from lerobot_rfmp.lasa import LasaDemonstrations, load_demonstrations
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
+from lerobot_rfmp.validation import check_numeric_settings, config_errors_logged
 
 
 @EnvConfig.register_subclass("lasa")
@@ -54,15 +55,9 @@ class LasaEnvConfig(EnvConfig):
     )
 
     def __post_init__(self):
-        if self.obs_type not in OBS_TYPES:
-            raise ValueError(f"`obs_type` must be one of {OBS_TYPES}. Got {self.obs_type!r}.")
-        if self.start not in STARTS:
-            raise ValueError(f"`start` must be one of {STARTS}. Got {self.start!r}.")
-        demos = load_demonstrations(self.task, self.manifold)
-        if self.fps is None:
-            self.fps = demos.fps
-        elif self.fps != demos.fps:
-            raise ValueError(f"`fps` must be the demonstrations' rate {demos.fps} (or None). Got {self.fps}.")
+        with config_errors_logged("LasaEnvConfig"):
+            demos = self._checked_demonstrations()
+        self.fps = demos.fps
         self.features[ACTION] = PolicyFeature(type=FeatureType.ACTION, shape=(demos.dim,))
         if self.obs_type in ("state", "pixels_agent_pos", "environment_state_agent_pos"):
             self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(demos.dim,))
@@ -72,6 +67,18 @@ class LasaEnvConfig(EnvConfig):
             self.features["pixels"] = PolicyFeature(
                 type=FeatureType.VISUAL, shape=(OBSERVATION_SIZE, OBSERVATION_SIZE, 3)
             )
+
+    def _checked_demonstrations(self) -> LasaDemonstrations:
+        """The demonstrations of `task` on `manifold`, after checking every setting against them."""
+        check_numeric_settings({name: getattr(self, name) for name in SETTING_INTERVALS}, SETTING_INTERVALS)
+        if self.obs_type not in OBS_TYPES:
+            raise ValueError(f"`obs_type` must be one of {OBS_TYPES}. Got {self.obs_type!r}.")
+        if self.start not in STARTS:
+            raise ValueError(f"`start` must be one of {STARTS}. Got {self.start!r}.")
+        demos = load_demonstrations(self.task, self.manifold)
+        if self.fps is not None and self.fps != demos.fps:
+            raise ValueError(f"`fps` must be the demonstrations' rate {demos.fps} (or None). Got {self.fps}.")
+        return demos
 
     @property
     def package_name(self) -> str:

@@ -9,11 +9,16 @@ from gymnasium import spaces
 from lerobot_rfmp.lasa import load_demonstrations, render_observation_image, render_scene
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
 from lerobot_rfmp.metrics import demonstration_bounds, dtw_distance, normalized_coordinates
+from lerobot_rfmp.validation import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, check_numeric_settings
 
 LASA_GYM_ID = "lerobot_rfmp/LASA-v0"
 DEFAULT_EPISODE_LENGTH = 250
 OBS_TYPES = ("state", "pixels", "pixels_agent_pos", "environment_state_agent_pos")
 STARTS = ("demo", "random")
+# The valid values of the numeric settings, shared with `--env.type=lasa`'s config.
+SETTING_INTERVALS = {"start_noise": NON_NEGATIVE, "episode_length": AT_LEAST_ONE, "goal_tolerance": POSITIVE}
+# The largest position coordinate on R^2: observations are float32.
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 class LasaEnv(gym.Env):
@@ -122,8 +127,10 @@ class LasaEnv(gym.Env):
             raise ValueError(
                 f"`render_mode` must be None or one of {self.metadata['render_modes']}. Got {render_mode!r}."
             )
-        if episode_length < 1:
-            raise ValueError(f"`episode_length` must be at least 1. Got {episode_length}.")
+        check_numeric_settings(
+            {"start_noise": start_noise, "episode_length": episode_length, "goal_tolerance": goal_tolerance},
+            SETTING_INTERVALS,
+        )
         self.demos = load_demonstrations(shape, manifold)
         self.manifold = manifold
         self.obs_type = obs_type
@@ -198,10 +205,14 @@ class LasaEnv(gym.Env):
         if not np.all(np.isfinite(action)):
             raise ValueError(f"The action must be finite. Got {action}.")
         if self.manifold == "sphere":
-            norm = np.linalg.norm(action)
-            if norm == 0:
+            # Scaled by its largest entry first, so that neither huge nor tiny vectors overflow or vanish.
+            largest = np.abs(action).max()
+            if largest == 0:
                 raise ValueError("An action on the sphere must be a nonzero vector (it is normalized onto S^2).")
-            action = action / norm
+            action = action / largest
+            action = action / np.linalg.norm(action)
+        elif np.abs(action).max() > _FLOAT32_MAX:
+            raise ValueError(f"The action must be a position within the float32 range (|x| <= 3.4e38). Got {action}.")
         self._path.append(action.astype(np.float32))
 
         position = self._normalize(self._path[-1].astype(np.float64))

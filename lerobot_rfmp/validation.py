@@ -1,0 +1,79 @@
+"""Checks of numeric settings, shared by the policy config, the environment and the converter.
+
+Every number must be finite (NaN passes `x < 0` and `x > tol` checks unnoticed) and inside its interval; a failure
+names the setting, its value and what would be valid. Config classes log the message before raising, because
+`lerobot-train`'s argument parser replaces the exceptions of a config's `__post_init__` by "Couldn't instantiate
+class ..." and drops their text.
+"""
+
+import contextlib
+import logging
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, fields
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Interval:
+    """The valid values of a numeric setting: `low` and `high` bounds (None: unbounded), each included or not."""
+
+    low: float | None = None
+    high: float | None = None
+    low_included: bool = True
+    high_included: bool = True
+
+    def __contains__(self, value: float) -> bool:
+        # Written so that NaN is never inside.
+        above = self.low is None or (value >= self.low if self.low_included else value > self.low)
+        below = self.high is None or (value <= self.high if self.high_included else value < self.high)
+        return bool(above and below)
+
+    def __str__(self) -> str:
+        if self.high is None:
+            return f"{'>=' if self.low_included else '>'} {self.low}"
+        if self.low is None:
+            return f"{'<=' if self.high_included else '<'} {self.high}"
+        return f"in {'[' if self.low_included else '('}{self.low}, {self.high}{']' if self.high_included else ')'}"
+
+
+POSITIVE = Interval(0, low_included=False)
+NON_NEGATIVE = Interval(0)
+AT_LEAST_ONE = Interval(1)
+
+
+def _numbers(value) -> list[float]:
+    """The numbers in a setting: the value itself, or the items of a tuple or list of numbers; none otherwise."""
+    items = value if isinstance(value, tuple | list) else (value,)
+    return [item for item in items if isinstance(item, int | float) and not isinstance(item, bool)]
+
+
+def check_numeric_settings(settings: Mapping[str, object], intervals: Mapping[str, Interval]) -> None:
+    """Raise ValueError unless every number among `settings` is finite and each one named in `intervals` lies in it.
+
+    settings: setting name -> value; non-numeric values are skipped, tuples and lists are checked item by item.
+    """
+    for name, value in settings.items():
+        if any(not math.isfinite(number) for number in _numbers(value)):
+            raise ValueError(f"`{name}` must be a finite number. Got {value}.")
+    for name, interval in intervals.items():
+        value = settings[name]
+        if value is not None and any(number not in interval for number in _numbers(value)):
+            raise ValueError(f"`{name}` must be {interval}. Got {value}.")
+
+
+def dataclass_settings(config) -> dict[str, object]:
+    """A dataclass config's fields by name, for `check_numeric_settings`."""
+    return {field.name: getattr(config, field.name) for field in fields(config)}
+
+
+@contextlib.contextmanager
+def config_errors_logged(owner: str) -> Iterator[None]:
+    """Log the ValueError a config check raises, naming the `owner` (e.g. "RFMPConfig"), then let it propagate:
+    the log is what reaches the terminal through `lerobot-train`'s parser."""
+    try:
+        yield
+    except ValueError as error:
+        logger.error("Invalid %s: %s", owner, error)
+        raise
