@@ -367,7 +367,16 @@ def push_eval_results(
 
     from .modeling_rfmp import RFMPPolicy
 
-    checkpoint = Path(checkpoint)
+    checkpoint, eval_info_path = Path(checkpoint), Path(eval_info_path)
+    # A local directory, checked here: `from_pretrained` would take a missing path for a Hub repo id.
+    missing = [name for name in ("config.json", "model.safetensors") if not (checkpoint / name).is_file()]
+    if missing:
+        raise ValueError(
+            f"{checkpoint} is not a saved policy directory (no {' or '.join(missing)}); pass the "
+            "`checkpoints/<step>/pretrained_model` directory that was pushed."
+        )
+    if not eval_info_path.is_file():
+        raise ValueError(f"{eval_info_path} does not exist; pass the eval_info.json that lerobot-eval wrote.")
     policy = RFMPPolicy.from_pretrained(checkpoint)
     repo_id = check_repo_id(repo_id or policy.config.repo_id, "repo_id")
     check_token("write the card on the Hub's web page")
@@ -385,7 +394,7 @@ def push_eval_results(
         policy.config.tags,
         cfg=cfg,
         dataset_meta=dataset_meta,
-        eval_info=json.loads(Path(eval_info_path).read_text()),
+        eval_info=json.loads(eval_info_path.read_text()),
         eval_command=eval_command,
     )
     info = HfApi().upload_file(

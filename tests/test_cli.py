@@ -110,24 +110,39 @@ def test_lerobot_train_then_lerobot_eval(manifold, datasets, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("manifold", list(DIMS))
-def test_visuomotor_lerobot_train_then_lerobot_eval_from_pixels(manifold, image_datasets, tmp_path):
+@pytest.mark.parametrize(
+    ("manifold", "encoder_flags"),
+    [
+        # The visuomotor config: ResNet-18 cut after stage 2, bfloat16 mixed precision on the CPU.
+        ("sphere", []),
+        # The paper's full ResNet-18 in float32.
+        ("euclidean", ["--policy.image_encoder_stages=4", "--policy.use_amp=false"]),
+    ],
+)
+def test_visuomotor_lerobot_train_then_lerobot_eval_from_pixels(manifold, encoder_flags, image_datasets, tmp_path):
+    config_path = Path(__file__).parent.parent / "configs" / f"rfmp_lasa_sshape_{manifold}_visuomotor.json"
     train_dir = tmp_path / "train"
     run(
         str(BIN / "lerobot-train"),
-        f"--config_path={Path(__file__).parent.parent / 'configs' / f'rfmp_lasa_sshape_{manifold}_visuomotor.json'}",
+        f"--config_path={config_path}",
         f"--dataset.root={image_datasets[manifold]}",
-        "--steps=3",
+        "--policy.references_per_sample=4",
+        *encoder_flags,
+        "--steps=2",
         "--batch_size=2",
-        "--save_freq=3",
+        "--save_freq=2",
         "--num_workers=0",
         f"--output_dir={train_dir}",
     )
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     config = json.loads((checkpoint / "config.json").read_text())
     assert config["use_state"] is False and "observation.image" in config["input_features"]
+    assert (config["image_encoder_stages"], config["use_amp"]) == ((2, True) if manifold == "sphere" else (4, False))
+    image = torch.rand(1, 3, 48, 48)
+    # Loaded back, the policy acts in float32 (no autocast) and exactly as LeRobot's own loading does.
+    assert_checkpoint_acts_like_lerobots_own_load(checkpoint, manifold, {"observation.image": image})
     if manifold == "euclidean":
-        return  # one evaluation from pixels is enough; both manifolds have their state-based one
+        return  # one evaluation from pixels: the pixel path of lerobot-eval does not depend on the encoder
     eval_dir = tmp_path / "eval"
     run(
         str(BIN / "lerobot-eval"),
@@ -145,8 +160,9 @@ def test_visuomotor_lerobot_train_then_lerobot_eval_from_pixels(manifold, image_
     assert json.loads((eval_dir / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
 
 
-def assert_checkpoint_acts_like_lerobots_own_load(checkpoint: Path, manifold: str) -> None:
-    """The checkpoint loaded by `RFMPPolicy.from_pretrained` and by LeRobot's `make_policy` act identically."""
+def assert_checkpoint_acts_like_lerobots_own_load(checkpoint: Path, manifold: str, images: dict | None = None) -> None:
+    """The checkpoint loaded by `RFMPPolicy.from_pretrained` and by LeRobot's `make_policy` act identically, in
+    float32, with the state fed back (and the same `images` at every step, if given)."""
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.envs.utils import env_to_policy_features  # noqa: F401
     from lerobot.policies.factory import make_policy, make_pre_post_processors
@@ -158,7 +174,9 @@ def assert_checkpoint_acts_like_lerobots_own_load(checkpoint: Path, manifold: st
     direct = RFMPPolicy.from_pretrained(checkpoint).eval()
     config = PreTrainedConfig.from_pretrained(checkpoint)
     config.pretrained_path = checkpoint
-    factory = make_policy(config, env_cfg=LasaEnvConfig(manifold=manifold)).eval()
+    factory = make_policy(
+        config, env_cfg=LasaEnvConfig(manifold=manifold, obs_type="pixels_agent_pos" if images else "state")
+    ).eval()
     preprocessor, postprocessor = make_pre_post_processors(config, pretrained_path=str(checkpoint))
     state = (
         torch.tensor([[-40.0, 30.0]])
@@ -166,11 +184,12 @@ def assert_checkpoint_acts_like_lerobots_own_load(checkpoint: Path, manifold: st
         else torch.nn.functional.normalize(torch.tensor([[0.3, 0.2, 1.0]]), dim=-1)
     )
     for step in range(6):
-        batch = preprocessor({"observation.state": state})
+        batch = preprocessor({"observation.state": state, **(images or {})})
         torch.manual_seed(step)
         a = direct.select_action(batch)
         torch.manual_seed(step)
         b = factory.select_action(batch)
+        assert a.dtype == torch.float32
         torch.testing.assert_close(a, b, rtol=0, atol=0)
         state = postprocessor(a)
     if manifold == "sphere":

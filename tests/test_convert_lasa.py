@@ -1,6 +1,8 @@
 """Conversion of the LASA demonstrations to LeRobot datasets."""
 
 import numpy as np
+from pathlib import Path
+
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -82,6 +84,31 @@ def test_non_empty_root_is_a_clear_error(tmp_path, capsys):
     assert "already exists" in capsys.readouterr().err
     assert [path.name for path in root.iterdir()] == ["keep.txt"]
     assert sorted(path.name for path in tmp_path.iterdir()) == ["out"]
+
+
+@pytest.mark.parametrize(
+    ("make_root", "message"),
+    [
+        (lambda tmp: (tmp / "file").write_text("x") and tmp / "file" / "out", "is a file, not a directory"),
+        (lambda tmp: Path("/proc/lasa_out"), "Cannot write the dataset to /proc/lasa_out"),
+    ],
+)
+def test_roots_that_cannot_be_written_are_clear_errors(tmp_path, capsys, make_root, message):
+    root = make_root(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--shape", "Sshape", "--manifold", "euclidean", "--root", str(root), "--no-images"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_a_symlinked_root_receives_the_dataset(tmp_path):
+    target = tmp_path / "target"
+    target.mkdir()
+    (tmp_path / "link").symlink_to(target)
+    root = convert_lasa("Sshape", "euclidean", tmp_path / "link", images=False)
+    assert root == target and (target / "meta" / "info.json").exists()
+    assert (tmp_path / "link").is_symlink()
 
 
 def test_failure_leaves_nothing_behind(tmp_path, monkeypatch):

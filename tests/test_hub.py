@@ -343,3 +343,19 @@ def test_training_with_a_repo_id_and_no_token_stops_before_training(tmp_path):
     assert result.returncode != 0
     assert "hf auth login" in result.stderr and "--policy.push_to_hub=false" in result.stderr
     assert not (tmp_path / "train" / "checkpoints").exists()
+
+
+def test_hub_command_checks_its_paths_before_anything_else(tmp_path, capsys):
+    from lerobot_rfmp.hub import main
+
+    eval_info = tmp_path / "eval_info.json"
+    eval_info.write_text("{}")
+    for argv, message in [
+        (["--checkpoint", str(tmp_path / "typo"), "--eval-info", str(eval_info)], "is not a saved policy directory"),
+        (["--checkpoint", str(tmp_path), "--eval-info", str(eval_info)], "no config.json or model.safetensors"),
+    ]:
+        with pytest.raises(SystemExit) as exit_info:
+            main([*argv, "--repo-id", "user/name"])
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err

@@ -154,3 +154,65 @@ def test_training_batch_with_images_of_the_wrong_shape_is_named():
     batch["observation.image"] = batch["observation.image"][:, :, :, :32]
     with pytest.raises(ValueError, match=r"must have shape \(batch, time, 3, 48, 48\)"):
         RFMPPolicy(config).forward(batch)
+
+
+@pytest.mark.parametrize(("stages", "maps"), [(1, (64, 12, 12)), (2, (128, 6, 6)), (3, (256, 3, 3)), (4, (512, 2, 2))])
+def test_encoder_keeps_the_chosen_resnet_stages(stages, maps):
+    encoder = ImageEncoder(IMAGE, num_keypoints=8, feature_dim=16, stages=stages)
+    assert encoder.trunk(torch.rand(1, *IMAGE)).shape[1:] == maps
+    assert encoder.pool.grid.shape == (maps[1] * maps[2], 2)  # the keypoints pool the trunk's last map
+    assert encoder(torch.rand(3, *IMAGE)).shape == (3, 16)
+
+
+def test_mixed_precision_runs_the_trunk_in_bfloat16_and_the_flow_in_float32():
+    from accelerate import Accelerator
+
+    config = visuomotor_config(with_state=False, use_state=False, image_encoder_stages=2)
+    policy = RFMPPolicy(config)
+    trunk_dtypes = []
+    policy.model.image_encoder.trunk.register_forward_hook(lambda module, args, out: trunk_dtypes.append(out.dtype))
+    field_dtypes = []
+    policy.model.vector_field.register_forward_hook(lambda module, args, out: field_dtypes.append(out.dtype))
+    # What `lerobot-train --policy.use_amp=true --policy.device=cpu` sets up.
+    accelerator = Accelerator(cpu=True, mixed_precision="bf16")
+    with accelerator.autocast():
+        loss, _ = policy.forward(visuomotor_batch(config))
+    loss.backward()
+    assert set(trunk_dtypes) == {torch.bfloat16} and field_dtypes == [torch.float32] and loss.dtype == torch.float32
+    assert torch.isfinite(policy.model.image_encoder.trunk[0].weight.grad).all()
+    policy.eval()
+    with torch.autocast("cpu", dtype=torch.bfloat16):  # what `lerobot-eval --policy.use_amp=true` does
+        action = policy.select_action({"observation.image": torch.rand(2, *IMAGE)})
+    assert action.dtype == torch.float32
+    torch.testing.assert_close(action.norm(dim=-1), torch.ones(2), atol=1e-6, rtol=0)
+
+
+def test_strided_windows_train_on_the_chunks_of_their_references():
+    config = visuomotor_config(
+        with_state=False, use_state=False, observation_stride=3, context_window=6, references_per_sample=4
+    )
+    # 2 context observations and 4 references, 3 frames apart; actions from the first reference on, every frame.
+    assert config.observation_delta_indices == [-13, -10, -7, -4, -1, 2]
+    assert config.action_delta_indices == list(range(-7, 2 + config.horizon))
+    policy = RFMPPolicy(config)
+    batch = visuomotor_batch(config)
+    targets = []
+    policy.model.path.sample_location_and_conditional_flow = lambda x0, x1, t: targets.append(x1) or (x0, x0)
+    policy.forward(batch)
+    chunks = targets[0].view(2, 4, config.samples_per_reference, config.horizon, 3)[:, :, 0]
+    for j in range(4):
+        torch.testing.assert_close(chunks[:, j], batch["action"][:, 3 * j : 3 * j + config.horizon])
+
+
+def test_context_gaps_at_inference_lie_on_the_training_grid():
+    config = visuomotor_config(with_state=False, use_state=False, observation_stride=3, context_window=6)
+    policy = RFMPPolicy(config).eval()
+    gaps = []
+    generate = policy.ema_model.generate_actions
+    policy.ema_model.generate_actions = lambda reference, context, gap, **kw: (
+        gaps.append(gap) or generate(reference, context, gap, **kw)
+    )
+    for _ in range(40):
+        policy.select_action({"observation.image": torch.rand(1, *IMAGE)})
+    gaps = torch.cat(gaps).tolist()
+    assert gaps[0] == 0 and set(gaps[1:]) <= {3, 6} and {3, 6} <= set(gaps)  # none before 3 frames of history

@@ -68,9 +68,28 @@ def dataset_features(manifold: str, images: bool = True, environment_state: bool
     return features
 
 
-def _check_root(root: Path) -> None:
+class DatasetRootError(ValueError):
+    """A dataset root that cannot take a new dataset: not empty, under a file, or not writable."""
+
+
+def _prepare_root(root: Path) -> Path:
+    """The directory the dataset will be renamed to, symlinks resolved, with its parent created.
+
+    Raises DatasetRootError naming the problem before any work is done.
+    """
+    root = root.expanduser().resolve()  # a symlinked root: the dataset goes where the link points
     if root.exists() and (not root.is_dir() or any(root.iterdir())):
-        raise FileExistsError(f"{root} already exists and is not an empty directory; choose another --root.")
+        raise DatasetRootError(f"{root} already exists and is not an empty directory; choose another --root.")
+    blocking = next((p for p in root.parents if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise DatasetRootError(f"Cannot create {root}: {blocking} is a file, not a directory.")
+    try:
+        root.parent.mkdir(parents=True, exist_ok=True)
+        # The staging directory next to `root` must be writable too: probe it now, not after the conversion.
+        tempfile.TemporaryDirectory(dir=root.parent).cleanup()
+    except OSError as error:
+        raise DatasetRootError(f"Cannot write the dataset to {root}: {error.strerror} ({error.filename}).") from error
+    return root
 
 
 def _add_episodes(dataset: LeRobotDataset, demos: LasaDemonstrations, images: bool, environment_state: bool) -> None:
@@ -105,12 +124,10 @@ def convert_lasa(
 
     Raises:
         ValueError: if the shape or the manifold is unknown.
-        FileExistsError: if `root` exists and is not an empty directory.
+        DatasetRootError: if `root` exists and is not an empty directory, or cannot be created or written.
     """
     demos = load_demonstrations(shape, manifold)
-    root = Path(root)
-    _check_root(root)
-    root.parent.mkdir(parents=True, exist_ok=True)
+    root = _prepare_root(Path(root))
     staging_parent = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
     try:
         # LeRobotDataset.create wants a directory that does not exist yet.
@@ -199,7 +216,7 @@ def main(argv: list[str] | None = None) -> None:
     start = time.perf_counter()
     try:
         root = convert_lasa(args.shape, args.manifold, args.root, args.repo_id, args.images, args.environment_state)
-    except FileExistsError as error:
+    except DatasetRootError as error:
         parser.error(str(error))
     print(
         f"Wrote the LASA {args.shape} on the {args.manifold} manifold to {root} in {time.perf_counter() - start:.1f} s."
