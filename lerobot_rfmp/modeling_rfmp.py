@@ -25,7 +25,6 @@ from .validation import config_errors_logged
 from .vector_field import MLPVectorField
 from .vision import ImageEncoder
 
-
 # Config fields the networks, the base distribution and the history are built from, and those that a built policy
 # reads at every prediction (changes to the others are ignored by a built policy or only matter in training).
 STRUCTURAL_SETTINGS = (
@@ -171,7 +170,7 @@ class RFMPPolicy(PreTrainedPolicy):
         """An observation as a float32 tensor on the policy's device with a batch dimension: NumPy arrays, other
         real dtypes and a single unbatched frame (as LeRobot's preprocessor would batch it) are accepted."""
         if not isinstance(value, Tensor | np.ndarray):
-            raise ValueError(f"'{key}' must be a torch tensor or a NumPy array. Got {type(value).__name__}.")
+            raise TypeError(f"'{key}' must be a torch tensor or a NumPy array. Got {type(value).__name__}.")
         value = torch.as_tensor(value)
         if value.is_complex() or value.dtype == torch.bool:
             raise ValueError(f"'{key}' must hold real numbers. Got dtype {value.dtype}.")

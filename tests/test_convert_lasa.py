@@ -1,8 +1,8 @@
 """Conversion of the LASA demonstrations to LeRobot datasets."""
 
-import numpy as np
 from pathlib import Path
 
+import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
