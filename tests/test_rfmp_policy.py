@@ -366,3 +366,53 @@ def test_the_sampler_s_folded_weights_follow_every_parameter_update():
     field.load_state_dict(MLPVectorField(state_dim=16, condition_dim=9, hidden_dim=32, num_layers=3).state_dict())
     after_load, expected = sampled_and_expected()
     torch.testing.assert_close(after_load, expected, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "as_input",
+    [
+        lambda state: state.double(),
+        lambda state: state.half(),
+        lambda state: state.numpy(),
+        lambda state: state.double().numpy(),
+        lambda state: state[0],  # one unbatched frame, as LeRobot's preprocessor would batch it
+    ],
+)
+def test_inference_accepts_other_dtypes_numpy_and_a_single_frame(as_input):
+    policy = RFMPPolicy(make_config("sphere")).eval()
+    state = torch.nn.functional.normalize(torch.tensor([[0.3, 0.2, 1.0]]), dim=-1)
+    torch.manual_seed(0)
+    expected = policy.select_action({"observation.state": state})
+    policy.reset()
+    torch.manual_seed(0)
+    action = policy.select_action({"observation.state": as_input(state)})
+    assert action.dtype == torch.float32 and action.shape == (1, 3)
+    torch.testing.assert_close(action, expected, atol=2e-3, rtol=0)  # float16 rounds the input
+
+
+def test_integer_inputs_are_converted_and_unusable_ones_are_named():
+    policy = RFMPPolicy(make_config("euclidean")).eval()
+    assert policy.select_action({"observation.state": torch.tensor([[1, 0]])}).dtype == torch.float32
+    with pytest.raises(ValueError, match="empty batch"):
+        policy.select_action({"observation.state": torch.zeros(0, 2)})
+    with pytest.raises(TypeError, match="must be a torch tensor or a NumPy array. Got list"):
+        policy.select_action({"observation.state": [[0.0, 0.0]]})
+    with pytest.raises(ValueError, match="real numbers"):
+        policy.select_action({"observation.state": torch.zeros(1, 2, dtype=torch.bool)})
+
+
+def test_sampling_settings_changed_after_loading_take_effect_and_structural_ones_are_refused(tmp_path):
+    RFMPPolicy(make_config("euclidean")).save_pretrained(tmp_path)
+    policy = RFMPPolicy.from_pretrained(tmp_path)
+    frame = {"observation.state": torch.tensor([[0.2, -0.4]])}
+    policy.config.sampling_temperature = 0.0  # deterministic from now on
+    first = policy.predict_action_chunk(frame)
+    policy.reset()
+    torch.testing.assert_close(policy.predict_action_chunk(frame), first, rtol=0, atol=0)
+    policy.config.ode_solver = "heun"
+    with pytest.raises(ValueError, match="`ode_solver` must be one of"):
+        policy.predict_action_chunk(frame)
+    policy.config.ode_solver = "euler"
+    policy.config.horizon = 16
+    with pytest.raises(ValueError, match=r"\['horizon'\] of the policy's config changed after the policy was built"):
+        policy.predict_action_chunk(frame)

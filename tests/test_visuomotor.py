@@ -216,3 +216,19 @@ def test_context_gaps_at_inference_lie_on_the_training_grid():
         policy.select_action({"observation.image": torch.rand(1, *IMAGE)})
     gaps = torch.cat(gaps).tolist()
     assert gaps[0] == 0 and set(gaps[1:]) <= {3, 6} and {3, 6} <= set(gaps)  # none before 3 frames of history
+
+
+def test_a_checkpoint_loads_without_the_backbone_file_it_was_trained_from(tmp_path):
+    import torchvision
+
+    torch.save(torchvision.models.resnet18(weights=None).state_dict(), tmp_path / "resnet18.pth")
+    policy = RFMPPolicy(visuomotor_config(pretrained_backbone_weights=str(tmp_path / "resnet18.pth")))
+    with torch.no_grad():
+        policy.ema_model.image_encoder.trunk[0].weight.add_(1.0)  # the checkpoint's weights differ from the file
+    policy.save_pretrained(tmp_path / "checkpoint")
+    (tmp_path / "resnet18.pth").unlink()  # as on another machine
+    loaded = RFMPPolicy.from_pretrained(tmp_path / "checkpoint")
+    torch.testing.assert_close(
+        loaded.ema_model.image_encoder.trunk[0].weight, policy.ema_model.image_encoder.trunk[0].weight
+    )
+    assert loaded.config.pretrained_backbone_weights == str(tmp_path / "resnet18.pth")  # still recorded
