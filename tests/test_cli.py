@@ -2,23 +2,14 @@
 checkpoint loaded back in Python."""
 
 import json
-import os
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import torch
+from commands import BIN, run
 
-ENV = os.environ | {"HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-BIN = Path(sys.executable).parent
 DIMS = {"euclidean": 2, "sphere": 3}
-
-
-def run(*command: str, cwd: Path | None = None) -> str:
-    result = subprocess.run(command, env=ENV, cwd=cwd, capture_output=True, text=True, timeout=600, check=False)
-    assert result.returncode == 0, f"{' '.join(command)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-5000:]}"
-    return result.stdout + result.stderr
 
 
 def test_lerobot_discovers_the_installed_plugin():
@@ -38,34 +29,16 @@ def test_lerobot_discovers_the_installed_plugin():
     assert "RFMPPolicy" in run(sys.executable, "-c", code)
 
 
-def convert(root: Path, images: bool) -> dict[str, Path]:
-    for manifold in DIMS:
-        flags = [] if images else ["--no-images"]
-        run(str(BIN / "lerobot-rfmp-convert-lasa"), "--shape", "Sshape", "--manifold", manifold,
-            "--root", str(root / manifold), *flags)  # fmt: skip
-    return {manifold: root / manifold for manifold in DIMS}
-
-
-@pytest.fixture(scope="module")
-def datasets(tmp_path_factory) -> dict[str, Path]:
-    return convert(tmp_path_factory.mktemp("data"), images=False)
-
-
-@pytest.fixture(scope="module")
-def image_datasets(tmp_path_factory) -> dict[str, Path]:
-    return convert(tmp_path_factory.mktemp("image_data"), images=True)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("manifold", list(DIMS))
-def test_lerobot_train_then_lerobot_eval(manifold, datasets, tmp_path):
+def test_lerobot_train_then_lerobot_eval(manifold, sshape_dataset, tmp_path):
     train_dir = tmp_path / "train"
     run(
         str(BIN / "lerobot-train"),
         "--policy.type=rfmp",
         f"--policy.manifold={manifold}",
         f"--dataset.repo_id=lasa/sshape_{manifold}",
-        f"--dataset.root={datasets[manifold]}",
+        f"--dataset.root={sshape_dataset(manifold, images=False)}",
         "--policy.device=cpu",
         "--policy.push_to_hub=false",
         "--policy.references_per_sample=16",
@@ -119,13 +92,13 @@ def test_lerobot_train_then_lerobot_eval(manifold, datasets, tmp_path):
         ("euclidean", ["--policy.image_encoder_stages=4", "--policy.use_amp=false"]),
     ],
 )
-def test_visuomotor_lerobot_train_then_lerobot_eval_from_pixels(manifold, encoder_flags, image_datasets, tmp_path):
+def test_visuomotor_lerobot_train_then_lerobot_eval_from_pixels(manifold, encoder_flags, sshape_dataset, tmp_path):
     config_path = Path(__file__).parent.parent / "configs" / f"rfmp_lasa_sshape_{manifold}_visuomotor.json"
     train_dir = tmp_path / "train"
     run(
         str(BIN / "lerobot-train"),
         f"--config_path={config_path}",
-        f"--dataset.root={image_datasets[manifold]}",
+        f"--dataset.root={sshape_dataset(manifold)}",
         "--policy.references_per_sample=4",
         *encoder_flags,
         "--steps=2",

@@ -2,30 +2,18 @@
 `lerobot-eval` in the LASA environment."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-
-from lerobot_rfmp.datasets.convert_lasa import convert_lasa
+from commands import BIN, run
 
 pytest.importorskip("diffusers")
 
-ENV = os.environ | {"HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-BIN = Path(sys.executable).parent
 CONFIGS = Path(__file__).parent.parent / "configs"
 
 # The state-based diffusion policy observes `observation.environment_state`, a copy of the state, besides the state
 # (LeRobot's diffusion policy needs an image or an environment state).
 ENV_STATE_OBS_TYPE = "environment_state_agent_pos"
-
-
-def run(*command: str) -> str:
-    result = subprocess.run(command, check=False, env=ENV, capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, f"{' '.join(command)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-5000:]}"
-    return result.stdout + result.stderr
 
 
 def train_then_evaluate(config: Path, dataset: Path, obs_type: str, manifold: str, tmp_path: Path) -> dict:
@@ -64,8 +52,8 @@ def train_then_evaluate(config: Path, dataset: Path, obs_type: str, manifold: st
 
 
 @pytest.mark.slow
-def test_visuomotor_diffusion_trains_and_evaluates_from_pixels(tmp_path):
-    dataset = convert_lasa("Sshape", "euclidean", tmp_path / "data")
+def test_visuomotor_diffusion_trains_and_evaluates_from_pixels(sshape_dataset, tmp_path):
+    dataset = sshape_dataset("euclidean")
     config = train_then_evaluate(
         CONFIGS / "diffusion_lasa_sshape_euclidean_visuomotor.json", dataset, "pixels_agent_pos", "euclidean", tmp_path
     )
@@ -76,8 +64,8 @@ def test_visuomotor_diffusion_trains_and_evaluates_from_pixels(tmp_path):
 
 
 @pytest.mark.slow
-def test_state_diffusion_trains_and_evaluates_from_states(tmp_path):
-    dataset = convert_lasa("Sshape", "sphere", tmp_path / "data", images=False, environment_state=True)
+def test_state_diffusion_trains_and_evaluates_from_states(sshape_dataset, tmp_path):
+    dataset = sshape_dataset("sphere", images=False, environment_state=True)
     config = train_then_evaluate(
         CONFIGS / "diffusion_lasa_sshape_sphere.json", dataset, ENV_STATE_OBS_TYPE, "sphere", tmp_path
     )

@@ -196,10 +196,10 @@ class PushedPolicy:
 
 
 @pytest.fixture(scope="module")
-def pushed_policy(tmp_path_factory) -> PushedPolicy:
+def pushed_policy(tmp_path_factory, sshape_dataset) -> PushedPolicy:
     """A 6-step `lerobot-train --policy.repo_id=alice/rfmp_lasa_sshape` run that pushed to a FakeHub."""
     tmp_path = tmp_path_factory.mktemp("pushed_policy")
-    dataset_root = convert_module.convert_lasa("Sshape", "euclidean", tmp_path / "dataset", images=False)
+    dataset_root = sshape_dataset("euclidean", images=False)
     train_dir = tmp_path / "train"
     with FakeHub() as server:
         env = _subprocess_env(
@@ -335,8 +335,8 @@ def test_lerobot_eval_by_repo_id_and_results_on_the_card(pushed_policy, tmp_path
 
 
 @pytest.mark.slow
-def test_training_with_a_repo_id_and_no_token_stops_before_training(tmp_path):
-    dataset_root = convert_module.convert_lasa("Sshape", "euclidean", tmp_path / "dataset", images=False)
+def test_training_with_a_repo_id_and_no_token_stops_before_training(sshape_dataset, tmp_path):
+    dataset_root = sshape_dataset("euclidean", images=False)
     command = _train_with_repo_id(dataset_root, tmp_path / "train")
     env = _subprocess_env(tmp_path / "hf_home", HF_HUB_OFFLINE="1")
     result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S, check=False)

@@ -21,8 +21,6 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from lerobot_rfmp.datasets.convert_lasa import convert_lasa
-
 STEPS, SAVE_FREQ = 12, 6
 
 
@@ -44,10 +42,9 @@ def _assert_same_tensors(first: Path, second: Path) -> None:
         torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=f"{key} of {first.name}")
 
 
-def _train_and_resume(tmp_path: Path, monkeypatch) -> tuple[Path, Path]:
+def _train_and_resume(tmp_path: Path, monkeypatch, dataset_root: Path) -> tuple[Path, Path]:
     """(uninterrupted, resumed) final checkpoints: STEPS steps, and SAVE_FREQ steps then a resume to STEPS."""
     monkeypatch.setenv("WANDB_MODE", "disabled")
-    dataset_root = convert_lasa("Sshape", "euclidean", tmp_path / "dataset", images=False)
     uninterrupted, resumed = tmp_path / "uninterrupted", tmp_path / "resumed"
     _train(
         monkeypatch,
@@ -102,7 +99,7 @@ def _assert_same_run(reference: Path, final: Path, same_global_rng: bool = True)
 
 
 @pytest.mark.slow
-def test_resume_restores_ema_optimizer_and_rng_exactly(tmp_path, monkeypatch):
+def test_resume_restores_ema_optimizer_and_rng_exactly(tmp_path, monkeypatch, sshape_dataset):
     """With the DataLoader iterator's seed draw kept off the global generator, the resumed run is exact."""
     create_iterator = torch.utils.data.dataloader._BaseDataLoaderIter.__init__
 
@@ -113,11 +110,13 @@ def test_resume_restores_ema_optimizer_and_rng_exactly(tmp_path, monkeypatch):
     monkeypatch.setattr(
         torch.utils.data.dataloader._BaseDataLoaderIter, "__init__", create_iterator_off_the_global_generator
     )
-    _assert_same_run(*_train_and_resume(tmp_path, monkeypatch))
+    _assert_same_run(*_train_and_resume(tmp_path, monkeypatch, sshape_dataset("euclidean", images=False)))
 
 
 @pytest.mark.slow
-def test_resumed_run_continues_the_uninterrupted_one(tmp_path, monkeypatch):
+def test_resumed_run_continues_the_uninterrupted_one(tmp_path, monkeypatch, sshape_dataset):
     """RFMP's training draws come from its own generator, seeded by the update count, so the DataLoader's extra
     draw from the global generator at resume changes nothing but the global generator's state."""
-    _assert_same_run(*_train_and_resume(tmp_path, monkeypatch), same_global_rng=False)
+    _assert_same_run(
+        *_train_and_resume(tmp_path, monkeypatch, sshape_dataset("euclidean", images=False)), same_global_rng=False
+    )

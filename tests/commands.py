@@ -1,0 +1,22 @@
+"""Running the installed command-line tools as a user would: in a subprocess, offline, one intra-op thread."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ENV = os.environ | {"HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+ENV["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{ENV.get('PATH', '')}"
+BIN = Path(sys.executable).parent
+
+
+def run(*command: str | Path, cwd: Path | None = None, timeout: float = 600, fails: bool = False) -> str:
+    """Run `command` and return its stdout and stderr; assert that it succeeds (or, with `fails`, that it fails)."""
+    command = [str(part) for part in command]
+    result = subprocess.run(command, env=ENV, cwd=cwd, capture_output=True, text=True, timeout=timeout, check=False)
+    succeeded = result.returncode == 0
+    assert succeeded != fails, (
+        f"{' '.join(command)} {'succeeded' if succeeded else 'failed'} (exit {result.returncode}):\n"
+        f"{result.stdout[-3000:]}\n{result.stderr[-5000:]}"
+    )
+    return result.stdout + result.stderr
