@@ -11,13 +11,14 @@ diffusion samplers (dopri5 adapts its steps to the field, so its row is only ind
 
 Rows, for state-based input (`observation.state`) and visuomotor input (plus the 48x48 `observation.image`), on R^2
 and S^2, on the CPU and on CUDA when present:
-- RFMP (T_a = 8): euler, midpoint and rk4 at 1, 5, 10 and 20 steps; dopri5 on R^2. The visuomotor RFMP rows are
-  added once `RFMPConfig` takes image input features (the policy grows an image encoder); until then a note is
-  printed.
+- RFMP (T_a = 8): euler, midpoint and rk4 at 1, 5, 10 and 20 steps; dopri5 on R^2. Visuomotor RFMP with the
+  paper's full ResNet-18 in float32, and with the visuomotor configs' encoder (cut after stage 2) under bfloat16
+  autocast (Euler, 10 steps), both images only as in the configs.
 - LeRobot's diffusion policy (horizon 8, 2 observation steps), 100 DDPM steps and 10 DDIM steps, at the paper's size
   (U-Net down_dims 512-1024-2048, about 250M parameters) and at the CPU training size of our configs (64-128-256).
   State-based DP sees `observation.environment_state` (a copy of the state) besides the state, since LeRobot's
-  diffusion policy needs an image or an environment state; the copy costs nothing measurable.
+  diffusion policy needs an image or an environment state; the copy costs nothing measurable. Visuomotor DP at the
+  CPU size with DDIM-10 also under bfloat16 autocast, the precision its visuomotor configs train with.
 
 Speed-ups are the diffusion policy's median (paper size, same input, manifold and device; the CPU size when the
 paper size is not in the run) divided by the row's median. The targets of the project are checked at the end.
@@ -60,6 +61,7 @@ class Row:
     sampler: str  # ODE solver or noise scheduler
     steps: int | None  # None for dopri5 (adaptive)
     timing: dict
+    precision: str = "float32"  # or "bfloat16" (autocast)
     speedup_vs_ddpm100: float | None = None
     speedup_vs_ddim10: float | None = None
 
@@ -95,9 +97,11 @@ def observation(inputs: str, manifold: str, device: str, env_state: bool) -> dic
     return {key: value.to(device) for key, value in frame.items()}
 
 
-def make_rfmp(inputs: str, manifold: str, device: str, solver: str, steps: int) -> RFMPPolicy:
+def make_rfmp(inputs: str, manifold: str, device: str, solver: str, steps: int, stages: int = 4) -> RFMPPolicy:
     input_features, output_features = features(inputs, manifold, env_state=False)
     config = RFMPConfig(
+        use_state=inputs == "state",
+        image_encoder_stages=stages,
         manifold=manifold,
         device=device,
         horizon=HORIZON,
@@ -132,7 +136,13 @@ def make_diffusion(inputs: str, manifold: str, device: str, size: str, scheduler
     return DiffusionPolicy(config).to(device)
 
 
-def time_row(policy, frame, args, slow: bool) -> dict:
+def time_row(policy, frame, args, slow: bool, precision: str = "float32") -> dict:
+    device = next(policy.parameters()).device.type
+    with torch.autocast(device, dtype=torch.bfloat16, enabled=precision == "bfloat16"):
+        return _time_row(policy, frame, args, slow)
+
+
+def _time_row(policy, frame, args, slow: bool) -> dict:
     if slow:
         timing = time_action_chunks(
             policy,
@@ -147,13 +157,25 @@ def time_row(policy, frame, args, slow: bool) -> dict:
     return timing.to_dict()
 
 
-def rfmp_grid(manifold: str, quick: bool) -> list[tuple[str, int]]:
+def rfmp_grid(inputs: str, manifold: str, quick: bool) -> list[tuple[str, int, int, str]]:
+    """(solver, steps, encoder stages, precision) of the RFMP rows."""
     if quick:
         grid = [("euler", 10), ("rk4", 10)]
     else:
         grid = [(solver, steps) for solver in RFMP_FIXED_SOLVERS for steps in RFMP_STEPS]
     if manifold == "euclidean":
         grid.append(("dopri5", 0))
+    grid = [(solver, steps, 4, "float32") for solver, steps in grid]
+    if inputs == "visuomotor":
+        grid.append(("euler", 10, 2, "bfloat16"))  # the visuomotor configs' encoder and precision
+    return grid
+
+
+def dp_grid(inputs: str, sizes: tuple[str, ...]) -> list[tuple[str, str, int, str]]:
+    """(size, scheduler, steps, precision) of the diffusion rows."""
+    grid = [(size, scheduler, steps, "float32") for size in sizes for scheduler, steps in DP_SAMPLERS]
+    if inputs == "visuomotor" and "cpu" in sizes:
+        grid.append(("cpu", "DDIM", 10, "bfloat16"))  # the precision of DP's visuomotor configs
     return grid
 
 
@@ -163,31 +185,31 @@ def benchmark(args) -> list[Row]:
     manifolds = ("euclidean",) if args.quick else ("euclidean", "sphere")
     dp_sizes = ("cpu",) if args.quick else ("paper", "cpu")
     for device in devices:
-        for inputs in ("state", "visuomotor"):
+        for inputs in args.inputs:
             for manifold in manifolds:
-                for solver, steps in rfmp_grid(manifold, args.quick):
+                for solver, steps, stages, precision in rfmp_grid(inputs, manifold, args.quick):
                     torch.manual_seed(0)
-                    policy = make_rfmp(inputs, manifold, device, solver, max(steps, 1))
+                    policy = make_rfmp(inputs, manifold, device, solver, max(steps, 1), stages)
                     frame = observation(inputs, manifold, device, env_state=False)
-                    timing = time_row(policy, frame, args, slow=False)
+                    timing = time_row(policy, frame, args, slow=False, precision=precision)
+                    size = "mlp" if inputs == "state" else f"resnet18-{stages}"
                     rows.append(
-                        Row(inputs, manifold, device, "rfmp", "mlp", parameter_count(policy), solver,
-                            steps or None, timing)
+                        Row(inputs, manifold, device, "rfmp", size, parameter_count(policy), solver,
+                            steps or None, timing, precision)
                     )  # fmt: skip
                     print_progress(rows[-1])
-                for size in dp_sizes:
-                    for scheduler, steps in DP_SAMPLERS:
-                        torch.manual_seed(0)
-                        policy = make_diffusion(inputs, manifold, device, size, scheduler, steps)
-                        frame = observation(inputs, manifold, device, env_state=True)
-                        slow = device == "cpu" and (size == "paper" or steps >= 100)
-                        timing = time_row(policy, frame, args, slow=slow)
-                        rows.append(
-                            Row(inputs, manifold, device, "diffusion", size, parameter_count(policy), scheduler,
-                                steps, timing)
-                        )  # fmt: skip
-                        print_progress(rows[-1])
-                        del policy
+                for size, scheduler, steps, precision in dp_grid(inputs, dp_sizes):
+                    torch.manual_seed(0)
+                    policy = make_diffusion(inputs, manifold, device, size, scheduler, steps)
+                    frame = observation(inputs, manifold, device, env_state=True)
+                    slow = device == "cpu" and (size == "paper" or steps >= 100)
+                    timing = time_row(policy, frame, args, slow=slow, precision=precision)
+                    rows.append(
+                        Row(inputs, manifold, device, "diffusion", size, parameter_count(policy), scheduler,
+                            steps, timing, precision)
+                    )  # fmt: skip
+                    print_progress(rows[-1])
+                    del policy
     add_speedups(rows)
     return rows
 
@@ -196,7 +218,7 @@ def print_progress(row: Row) -> None:
     steps = row.steps if row.steps is not None else "adaptive"
     print(
         f"  {row.inputs:10s} {row.manifold:9s} {row.device:4s} {row.policy:9s} {row.size:5s} {row.sampler:8s} "
-        f"{steps!s:>8s}: median {row.timing['median_ms']:.3f} ms (n={row.timing['repeats']})",
+        f"{steps!s:>8s} {row.precision:8s}: median {row.timing['median_ms']:.3f} ms (n={row.timing['repeats']})",
         flush=True,
     )
 
@@ -213,8 +235,8 @@ def reference_row(rows, inputs, manifold, device, scheduler, steps) -> Row | Non
     """The diffusion row the speed-ups refer to: the paper size if measured, else the CPU size."""
     for size in ("paper", "cpu"):
         for row in rows:
-            if (row.policy, row.size, row.inputs, row.manifold, row.device, row.sampler, row.steps) == (
-                "diffusion", size, inputs, manifold, device, scheduler, steps
+            if (row.policy, row.size, row.inputs, row.manifold, row.device, row.sampler, row.steps, row.precision) == (
+                "diffusion", size, inputs, manifold, device, scheduler, steps, "float32"
             ):  # fmt: skip
                 return row
     return None
@@ -227,19 +249,19 @@ def reference_size(rows: list[Row]) -> str:
 def markdown_table(rows: list[Row]) -> str:
     size = reference_size(rows)
     header = (
-        "| input | manifold | device | policy | params | sampler | steps | median ms | p90 ms | n "
+        "| input | manifold | device | policy | params | precision | sampler | steps | median ms | p90 ms | n "
         f"| x vs DP-{size} DDPM-100 | x vs DP-{size} DDIM-10 |"
     )
-    lines = [header, "|" + "---|" * 12]
+    lines = [header, "|" + "---|" * 13]
     for row in rows:
-        name = "RFMP" if row.policy == "rfmp" else f"DP ({row.size})"
+        name = ("RFMP" if row.size == "mlp" else f"RFMP ({row.size})") if row.policy == "rfmp" else f"DP ({row.size})"
         params = f"{row.params / 1e6:.1f}M" if row.params >= 1e6 else f"{row.params / 1e3:.0f}K"
         ratios = [
             "" if ratio is None else f"{ratio:,.0f}" if ratio >= 10 else f"{ratio:.2f}"
             for ratio in (row.speedup_vs_ddpm100, row.speedup_vs_ddim10)
         ]
         lines.append(
-            f"| {row.inputs} | {row.manifold} | {row.device} | {name} | {params} | {row.sampler} | "
+            f"| {row.inputs} | {row.manifold} | {row.device} | {name} | {params} | {row.precision} | {row.sampler} | "
             f"{row.steps if row.steps is not None else 'adaptive'} | {row.timing['median_ms']:.3f} | "
             f"{row.timing['p90_ms']:.3f} | {row.timing['repeats']} | {ratios[0]} | {ratios[1]} |"
         )
@@ -252,7 +274,7 @@ def check_targets(rows: list[Row]) -> list[dict]:
     for row in rows:
         if row.policy != "rfmp" or row.sampler not in RFMP_FIXED_SOLVERS or row.steps != 10:
             continue
-        label = f"{row.inputs} {row.manifold} {row.device} RFMP {row.sampler}-10"
+        label = f"{row.inputs} {row.manifold} {row.device} RFMP ({row.size}, {row.precision}) {row.sampler}-10"
         checks = []
         if row.inputs == "state":
             if row.device == "cpu":
@@ -303,6 +325,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--max-seconds", type=float, default=20.0, help="timing budget of a slow DP row")
     parser.add_argument("--min-repeats", type=int, default=3, help="timed calls of a slow DP row (at least)")
     parser.add_argument("--cpu-only", action="store_true", help="skip CUDA even when present")
+    parser.add_argument(
+        "--inputs", nargs="+", choices=("state", "visuomotor"), default=["state", "visuomotor"], help="rows to time"
+    )
     args = parser.parse_args(argv)
 
     start = time.perf_counter()
