@@ -126,6 +126,40 @@ def test_invalid_actions(manifold, action, message):
         env.step(np.array(action, dtype=np.float32))
 
 
+def test_actions_beyond_float32_are_refused_on_the_plane():
+    env = LasaEnv(manifold="euclidean")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="float32 range"):
+        env.step(np.array([1e39, 0.0]))
+    observation, reward, *_ = env.step(np.array([3e38, -3e38]))  # representable: kept, finite
+    assert np.isfinite(observation["agent_pos"]).all() and np.isfinite(reward)
+
+
+@pytest.mark.parametrize("scale", [1e200, 1e-300])
+def test_huge_and_tiny_actions_land_on_the_sphere(scale):
+    env = LasaEnv(manifold="sphere")
+    env.reset(seed=0)
+    observation, *_ = env.step(np.array([0.0, 0.6, 0.8]) * scale)
+    np.testing.assert_allclose(observation["agent_pos"], [0.0, 0.6, 0.8], atol=1e-7)
+
+
+@pytest.mark.parametrize(
+    ("setting", "message"),
+    [
+        ({"start_noise": float("nan")}, "`start_noise` must be a finite number"),
+        ({"start_noise": -0.1}, "`start_noise` must be >= 0"),
+        ({"goal_tolerance": -0.01}, "`goal_tolerance` must be > 0"),
+        ({"goal_tolerance": float("inf")}, "`goal_tolerance` must be a finite number"),
+        ({"episode_length": 0}, "`episode_length` must be >= 1"),
+    ],
+)
+def test_bad_numeric_settings_are_named(setting, message):
+    with pytest.raises(ValueError, match=message):
+        LasaEnv(**setting)
+    with pytest.raises(ValueError, match=message):
+        LasaEnvConfig(**setting)
+
+
 @pytest.mark.parametrize("manifold", MANIFOLDS)
 def test_pixels_match_the_dataset_pictures(manifold):
     env = LasaEnv(manifold=manifold, obs_type="pixels")
