@@ -76,7 +76,9 @@ def test_lerobot_train_then_lerobot_eval(manifold, sshape_dataset, tmp_path):
         f"--output_dir={eval_dir}",
     )
     info = json.loads((eval_dir / "eval_info.json").read_text())
-    assert info["overall"]["n_episodes"] == 2 and 0 <= info["overall"]["pc_success"] <= 100
+    successes = info["per_task"][0]["metrics"]["successes"]  # the environment's is_success at each episode's end
+    assert info["overall"]["n_episodes"] == len(successes) == 2
+    assert info["overall"]["pc_success"] == 100 * sum(successes) / 2
     assert list((eval_dir / "videos").rglob("*.mp4")), "lerobot-eval wrote no video"
 
     assert_checkpoint_acts_like_lerobots_own_load(checkpoint, manifold)

@@ -47,7 +47,9 @@ def train_then_evaluate(config: Path, dataset: Path, obs_type: str, manifold: st
         f"--output_dir={eval_dir}",
     )
     info = json.loads((eval_dir / "eval_info.json").read_text())
-    assert info["overall"]["n_episodes"] == 2 and 0 <= info["overall"]["pc_success"] <= 100
+    successes = info["per_task"][0]["metrics"]["successes"]  # the environment's is_success at each episode's end
+    assert info["overall"]["n_episodes"] == len(successes) == 2
+    assert info["overall"]["pc_success"] == 100 * sum(successes) / 2
     return config_json
 
 
