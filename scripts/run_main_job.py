@@ -10,6 +10,7 @@ same pipeline, with the same training settings, on another LASA shape.
 import argparse
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -22,18 +23,36 @@ RANDOM_STARTS = 20
 DEMO_EVAL_SEEDS = (0, 1, 2)
 
 
+# A tqdm progress bar in a command's output: "  24%|###   | 1200/5000 [01:35<05:02, 12.5step/s]".
+PROGRESS = re.compile(rb"(\d+)/(\d+) \[[\d:]+<([\d:?]+)")
+PROGRESS_EVERY_S = 30.0
+
+
 def run(command: list[str], log: Path) -> float:
-    """Run a CLI command with its output in `log`; return its wall time. Exits with the log's tail on failure."""
-    print(f"$ {' '.join(command)}", flush=True)
-    start = time.perf_counter()
-    with log.open("w") as out:
-        result = subprocess.run(
-            command, stdout=out, stderr=subprocess.STDOUT, env=os.environ | {"PYTHONUNBUFFERED": "1"}, check=False
+    """Run a CLI command with its output in `log`; return its wall time. Every `PROGRESS_EVERY_S` seconds, print
+    the progress of the command's progress bar (steps done, estimated time left). Exits with the log's tail on
+    failure."""
+    print(f"$ {' '.join(command)}\n  (log: {log})", flush=True)
+    start = last_report = time.perf_counter()
+    with log.open("wb") as out:
+        process = subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=os.environ | {"PYTHONUNBUFFERED": "1"}
         )
-    if result.returncode != 0:
+        for chunk in iter(lambda: process.stdout.read1(65536), b""):
+            out.write(chunk)
+            bars = PROGRESS.findall(chunk)
+            if bars and time.perf_counter() - last_report >= PROGRESS_EVERY_S:
+                done, total, left = bars[-1]
+                print(
+                    f"  {int(done)}/{int(total)} ({100 * int(done) // int(total)} %), about {left.decode()} left",
+                    flush=True,
+                )
+                last_report = time.perf_counter()
+        returncode = process.wait()
+    if returncode != 0:
         sys.exit(
-            f"Command failed ({result.returncode}); last lines of {log}:\n"
-            + "".join(log.read_text().splitlines(True)[-30:])
+            f"Command failed ({returncode}); last lines of {log}:\n"
+            + "".join(log.read_text(errors="replace").splitlines(True)[-30:])
         )
     return time.perf_counter() - start
 
