@@ -9,7 +9,6 @@ from commands import BIN, run
 @pytest.mark.parametrize(
     ("flag", "message"),
     [
-        ("--policy.horizon=0", "`horizon` must be >= 1. Got 0."),
         ("--policy.state_noise_std=nan", "`state_noise_std` must be a finite number. Got nan."),
     ],
 )

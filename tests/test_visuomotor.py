@@ -166,6 +166,7 @@ def test_encoder_keeps_the_chosen_resnet_stages(stages, maps):
 
 def test_mixed_precision_runs_the_trunk_in_bfloat16_and_the_flow_in_float32():
     from accelerate import Accelerator
+    from accelerate.state import AcceleratorState
 
     config = visuomotor_config(with_state=False, use_state=False, image_encoder_stages=2)
     policy = RFMPPolicy(config)
@@ -173,10 +174,15 @@ def test_mixed_precision_runs_the_trunk_in_bfloat16_and_the_flow_in_float32():
     policy.model.image_encoder.trunk.register_forward_hook(lambda module, args, out: trunk_dtypes.append(out.dtype))
     field_dtypes = []
     policy.model.vector_field.register_forward_hook(lambda module, args, out: field_dtypes.append(out.dtype))
-    # What `lerobot-train --policy.use_amp=true --policy.device=cpu` sets up.
-    accelerator = Accelerator(cpu=True, mixed_precision="bf16")
-    with accelerator.autocast():
-        loss, _ = policy.forward(visuomotor_batch(config))
+    # What `lerobot-train --policy.use_amp=true --policy.device=cpu` sets up. Accelerate keeps one state per
+    # process (other tests may have made one): start from a fresh state and leave none behind.
+    AcceleratorState._reset_state(reset_partial_state=True)
+    try:
+        accelerator = Accelerator(cpu=True, mixed_precision="bf16")
+        with accelerator.autocast():
+            loss, _ = policy.forward(visuomotor_batch(config))
+    finally:
+        AcceleratorState._reset_state(reset_partial_state=True)
     loss.backward()
     assert set(trunk_dtypes) == {torch.bfloat16} and field_dtypes == [torch.float32] and loss.dtype == torch.float32
     assert torch.isfinite(policy.model.image_encoder.trunk[0].weight.grad).all()
