@@ -17,6 +17,9 @@ from .validation import (
     dataclass_settings,
 )
 
+# The fields a built policy reads at every replan, so they may change after it is built; the others are fixed then.
+SAMPLING_SETTINGS = ("sampling_temperature", "ode_solver", "ode_steps", "ode_atol", "ode_rtol", "manifold_atol")
+
 # The valid values of RFMPConfig's numeric fields; every other number only has to be finite.
 SETTING_INTERVALS = {
     **dict.fromkeys(
@@ -215,9 +218,18 @@ class RFMPConfig(PreTrainedConfig):
                 "`references_past_end` must be 0 unless `hold_final_action` is set (references past the end rest "
                 f"at the last frame). Got {self.references_past_end} with hold_final_action=False."
             )
+        self.check_sampling_settings()
+
+    def check_sampling_settings(self) -> None:
+        """Check only `SAMPLING_SETTINGS`, the fields a built policy reads at every replan (it checks them there)."""
+        check_numeric_settings(
+            {name: getattr(self, name) for name in SAMPLING_SETTINGS},
+            {name: SETTING_INTERVALS[name] for name in SAMPLING_SETTINGS if name in SETTING_INTERVALS},
+        )
         if self.ode_solver not in ODE_SOLVERS:
             raise ValueError(f"`ode_solver` must be one of {ODE_SOLVERS}. Got {self.ode_solver}.")
-        if self.ode_solver == "dopri5" and (len(factors) > 1 or factors[0][0] != "euclidean"):
+        factors = parse_manifold_spec(self.manifold) if self.ode_solver == "dopri5" else ()
+        if factors and (len(factors) > 1 or factors[0][0] != "euclidean"):
             raise ValueError(
                 f"The 'dopri5' solver only integrates on Euclidean spaces; use one of {FIXED_STEP_SOLVERS} on "
                 f"manifold='{self.manifold}'."

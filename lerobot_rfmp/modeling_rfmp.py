@@ -15,7 +15,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor, nn
 
-from .configuration_rfmp import RFMPConfig
+from .configuration_rfmp import SAMPLING_SETTINGS, RFMPConfig
 from .geometry.base_distributions import ManifoldBaseDistribution
 from .geometry.geodesic_path import GeodesicProbabilityPath
 from .geometry.manifolds import check_point_on_manifold, make_manifold
@@ -25,8 +25,8 @@ from .validation import config_errors_logged
 from .vector_field import MLPVectorField
 from .vision import ImageEncoder
 
-# Config fields the networks, the base distribution and the history are built from, and those that a built policy
-# reads at every prediction (changes to the others are ignored by a built policy or only matter in training).
+# Config fields the networks, the base distribution and the history are built from: a built policy refuses changes
+# to them (the sampling settings, `configuration_rfmp.SAMPLING_SETTINGS`, may change).
 STRUCTURAL_SETTINGS = (
     "input_features",
     "output_features",
@@ -43,8 +43,6 @@ STRUCTURAL_SETTINGS = (
     "euclidean_base_sigma",
     "sphere_base_sigma",
 )
-SAMPLING_SETTINGS = ("sampling_temperature", "ode_solver", "ode_steps", "ode_atol", "ode_rtol", "manifold_atol")
-
 # True while `RFMPPolicy.from_pretrained` builds a policy: its weights then come from the checkpoint, so the
 # training-time `pretrained_backbone_weights` file is not read (it need not exist where the checkpoint is loaded).
 _LOADING_CHECKPOINT = contextvars.ContextVar("rfmp_loading_checkpoint", default=False)
@@ -191,7 +189,7 @@ class RFMPPolicy(PreTrainedPolicy):
                 f"{', '.join(SAMPLING_SETTINGS)}; n_action_steps from the next reset()."
             )
         with config_errors_logged("RFMPConfig"):
-            self.config.check_settings()
+            self.config.check_sampling_settings()
 
     def _predict_from_history(self, noise: Tensor | None) -> Tensor:
         self._check_config_unchanged()
