@@ -334,7 +334,7 @@ def policy_model_card(
         (
             "```bash\n"
             f"lerobot-rfmp-convert-lasa --shape {shape} --manifold {manifold} --root data/lasa --no-images\n"
-            f"lerobot-train --policy.type=rfmp --policy.manifold={manifold} --dataset.repo_id=lasa/{shape.lower()}_"
+            f"lerobot-train --policy.type=rfmp --policy.manifold={manifold} --dataset.repo_id=local/lasa_{shape.lower()}_"
             f"{manifold} --dataset.root=data/lasa --policy.repo_id=${{HF_USER}}/<policy_repo_id> --output_dir=outputs/train/rfmp\n"
             "```"
         ),

@@ -140,7 +140,7 @@ def prepare_dataset(policy: str, experiment: Experiment, data_dir: Path, logs: P
         shutil.rmtree(root, ignore_errors=True)
         command = ["lerobot-rfmp-convert-lasa", "--shape", experiment.shape, "--manifold", experiment.manifold]
         run([*command, "--root", str(root), *flags], logs / f"convert_{name}.log")
-    return f"lasa/{name}", root
+    return f"local/{name}", root
 
 
 def train_command(

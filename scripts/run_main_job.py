@@ -85,7 +85,7 @@ def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Pa
             [
                 "lerobot-train",
                 f"--config_path={REPO / 'configs' / f'rfmp_lasa_sshape_{manifold}.json'}",
-                f"--dataset.repo_id=lasa/{shape.lower()}_{manifold}",
+                f"--dataset.repo_id=local/lasa_{shape.lower()}_{manifold}",
                 f"--dataset.root={dataset}",
                 f"--output_dir={train_dir}",
             ],

@@ -37,7 +37,7 @@ def test_lerobot_train_then_lerobot_eval(manifold, sshape_dataset, tmp_path):
         str(BIN / "lerobot-train"),
         "--policy.type=rfmp",
         f"--policy.manifold={manifold}",
-        f"--dataset.repo_id=lasa/sshape_{manifold}",
+        f"--dataset.repo_id=local/lasa_sshape_{manifold}",
         f"--dataset.root={sshape_dataset(manifold, images=False)}",
         "--policy.device=cpu",
         "--policy.push_to_hub=false",

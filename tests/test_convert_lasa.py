@@ -23,7 +23,7 @@ def converted_sshape(request, tmp_path_factory):
 
 def test_dataset_contents(converted_sshape):
     manifold, root = converted_sshape
-    dataset = LeRobotDataset(f"lasa/sshape_{manifold}", root=root)
+    dataset = LeRobotDataset(f"local/lasa_sshape_{manifold}", root=root)
     demos = load_demonstrations("Sshape", manifold)
     dim = demos.dim
     assert dataset.meta.info.codebase_version == "v3.0"
@@ -129,7 +129,7 @@ def test_failure_leaves_nothing_behind(tmp_path, monkeypatch):
 
 def test_state_only_dataset_with_an_environment_state_copy(tmp_path):
     root = convert_lasa("Sshape", "euclidean", tmp_path / "ds", images=False, environment_state=True)
-    dataset = LeRobotDataset("lasa/sshape_euclidean", root=root)
+    dataset = LeRobotDataset("local/lasa_sshape_euclidean", root=root)
     assert "observation.image" not in dataset.features
     frame = dataset[10]
     np.testing.assert_array_equal(frame["observation.environment_state"].numpy(), frame["observation.state"].numpy())

@@ -176,7 +176,7 @@ def _train_with_repo_id(dataset_root: Path, output_dir: Path, *extra: str) -> li
         str(BIN / "lerobot-train"),
         "--policy.type=rfmp",
         f"--policy.repo_id={POLICY_REPO}",
-        "--dataset.repo_id=lasa/sshape_euclidean",
+        "--dataset.repo_id=local/lasa_sshape_euclidean",
         f"--dataset.root={dataset_root}",
         "--policy.device=cpu",
         "--steps=6",
@@ -242,7 +242,7 @@ def test_end_of_training_push_writes_the_rfmp_model_card(pushed_policy):
     card = pushed_policy.hub.repo(POLICY_REPO).files["README.md"].decode()
     assert card in pushed_policy.hub.validated_cards, "the README metadata was validated by the (fake) Hub"
     metadata = RepoCard(card).data
-    assert metadata.library_name == "lerobot" and metadata.datasets == ["lasa/sshape_euclidean"]
+    assert metadata.library_name == "lerobot" and metadata.datasets == ["local/lasa_sshape_euclidean"]
     assert {"rfmp", "robotics", "flow-matching"} <= set(metadata.tags)
     for text in (
         "Riemannian Flow Matching Policy",
@@ -252,7 +252,7 @@ def test_end_of_training_push_writes_the_rfmp_model_card(pushed_policy):
         "| Context window (`context_window`) | 8 |",
         "| EMA decay (updates so far) | 0.999 (6) |",
         "| `observation.state` | input | `(2,)` | MIN_MAX |",
-        "`lasa/sshape_euclidean`",
+        "`local/lasa_sshape_euclidean`",
         '"Draw the LASA Sshape on the plane"',
         "| Steps | 6 |",
         "| Seed | 3 |",

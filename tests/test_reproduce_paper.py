@@ -40,7 +40,7 @@ def test_short_horizons_keep_the_diffusion_unet_valid(tmp_path):
         "diffusion",
         Experiment("Sshape", "sphere", horizon=2),
         1,
-        "lasa/x",
+        "local/x",
         tmp_path,
         tmp_path / "train",
         Budget(),
@@ -49,7 +49,7 @@ def test_short_horizons_keep_the_diffusion_unet_valid(tmp_path):
     assert "--policy.horizon=2" in command and "--policy.n_action_steps=1" in command
     assert "--policy.down_dims=[64]" in command and "--seed=1001" in command
     rfmp = reproduce_paper.train_command(
-        "rfmp", Experiment("Sshape", "sphere", horizon=4), 0, "lasa/x", tmp_path, tmp_path / "train", Budget(), "cpu"
+        "rfmp", Experiment("Sshape", "sphere", horizon=4), 0, "local/x", tmp_path, tmp_path / "train", Budget(), "cpu"
     )
     assert not any("down_dims" in part for part in rfmp) and "--policy.n_action_steps=2" in rfmp
     assert any(part.endswith("configs/rfmp_lasa_sshape_sphere.json") for part in rfmp)
@@ -58,7 +58,7 @@ def test_short_horizons_keep_the_diffusion_unet_valid(tmp_path):
 def test_rfmp_trains_longer_only_where_the_experiment_says_so(tmp_path):
     def steps(policy: str, experiment, budget) -> list[str]:
         command = reproduce_paper.train_command(
-            policy, experiment, 0, "lasa/x", tmp_path, tmp_path / "train", budget, "cpu"
+            policy, experiment, 0, "local/x", tmp_path, tmp_path / "train", budget, "cpu"
         )
         return [part for part in command if part.startswith(("--steps=", "--save_freq="))]
 

@@ -50,7 +50,7 @@ def _train_and_resume(tmp_path: Path, monkeypatch, dataset_root: Path) -> tuple[
         monkeypatch,
         [
             "--policy.type=rfmp",
-            "--dataset.repo_id=lasa/sshape_euclidean",
+            "--dataset.repo_id=local/lasa_sshape_euclidean",
             f"--dataset.root={dataset_root}",
             "--policy.device=cpu",
             "--policy.push_to_hub=false",

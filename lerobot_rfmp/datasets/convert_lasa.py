@@ -13,7 +13,7 @@ One episode per demonstration, one frame per step (200):
 - `task`: e.g. "Draw the LASA Sshape on the sphere".
 
 Usage: `lerobot-rfmp-convert-lasa --shape Sshape --manifold sphere --root data/lasa_sshape_sphere`, then train with
-`lerobot-train --dataset.repo_id=lasa/sshape_sphere --dataset.root=data/lasa_sshape_sphere ...`.
+`lerobot-train --dataset.repo_id=local/lasa_sshape_sphere --dataset.root=data/lasa_sshape_sphere ...`.
 
 With `--repo-id USER/NAME --push-to-hub` the converted dataset is also published with LeRobot's
 `LeRobotDataset.push_to_hub` (tagged with the codebase version, as LeRobot does), with a card that gives the
@@ -46,8 +46,8 @@ _AXIS_NAMES = {"euclidean": ["x", "y"], "sphere": ["x", "y", "z"]}
 
 
 def default_repo_id(shape: str, manifold: str) -> str:
-    """The dataset's label, e.g. "lasa/sshape_sphere" (nothing is pushed: it only names the local dataset)."""
-    return f"lasa/{shape.lower()}_{manifold}"
+    """The dataset's label, e.g. "local/lasa_sshape_sphere" (nothing is pushed: it only names the local dataset)."""
+    return f"local/lasa_{shape.lower()}_{manifold}"
 
 
 def dataset_features(manifold: str, images: bool = True, environment_state: bool = False) -> dict[str, dict]:
@@ -183,7 +183,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--manifold", required=True, choices=MANIFOLDS, help="positions on the plane or the sphere")
     parser.add_argument("--root", required=True, type=Path, help="new (or empty) directory for the dataset")
     parser.add_argument(
-        "--repo-id", help="dataset id, USER/NAME to push (default label: lasa/<shape>_<manifold>, not pushed)"
+        "--repo-id", help="dataset id, USER/NAME to push (default label: local/lasa_<shape>_<manifold>, not pushed)"
     )
     parser.add_argument(
         "--no-images",
