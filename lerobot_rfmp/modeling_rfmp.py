@@ -16,11 +16,13 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor, nn
 
 from .configuration_rfmp import SAMPLING_SETTINGS, RFMPConfig
+from .flow_matching import flow_matching_loss
 from .geometry.base_distributions import ManifoldBaseDistribution
 from .geometry.geodesic_path import GeodesicProbabilityPath
 from .geometry.manifolds import check_point_on_manifold, make_manifold
 from .geometry.ode_solvers import FIXED_STEP_SOLVERS, fixed_step_times, solve_flow
 from .hub import check_policy_config, check_push_settings, policy_model_card
+from .training_samples import build_training_samples, sample_context_gap
 from .validation import config_errors_logged
 from .vector_field import MLPVectorField
 from .vision import ImageEncoder
@@ -231,43 +233,6 @@ class RFMPPolicy(PreTrainedPolicy):
         return policy_model_card(self, dataset_repo_id, license, tags, cfg=cfg, dataset_meta=dataset_meta)
 
 
-def hold_after_episode_end(values: Tensor, is_pad: Tensor) -> tuple[Tensor, Tensor]:
-    """Replace the frames padded after the episode end by its last frame: the demonstration rests there.
-
-    values: (B, L, ...) frames of a window, is_pad: (B, L). Returns the values and the number (B, 1) of frames
-    padded before the episode start, which hold nothing.
-    """
-    positions = torch.arange(values.shape[1], device=values.device)
-    inside = ~is_pad
-    num_before_start = torch.where(inside, positions, values.shape[1]).amin(dim=1, keepdim=True)
-    last_inside = torch.where(inside, positions, -1).amax(dim=1, keepdim=True).clamp(min=0)
-    index = last_inside.view(-1, 1, *([1] * (values.ndim - 2))).expand(-1, 1, *values.shape[2:])
-    after_end = (positions > last_inside).view(*is_pad.shape, *([1] * (values.ndim - 2)))
-    return torch.where(after_end, values.gather(1, index), values), num_before_start
-
-
-def sample_context_gap(
-    num_previous: Tensor | int,
-    context_window: int,
-    generator: torch.Generator | None = None,
-    size: tuple[int, ...] = (),
-    device: torch.device | str | None = None,
-) -> Tensor:
-    """Gaps tau - c, uniform in {1, ..., min(context_window, num_previous)}; 0 where there is no previous frame.
-
-    num_previous: integer tensor (...,) of the frames available before each reference frame, or one int shared by
-        `size` reference frames on `device` (the sampler's case: a single draw, no tensor arithmetic).
-    """
-    if isinstance(num_previous, int):
-        limit = min(num_previous, context_window)
-        if limit == 0:
-            return torch.zeros(size, dtype=torch.long, device=device)
-        return torch.randint(1, limit + 1, size, generator=generator, device=device)
-    limit = num_previous.clamp(max=context_window)
-    u = torch.rand(limit.shape, device=limit.device, generator=generator)
-    return torch.where(limit > 0, (u * limit).long().clamp(max=limit - 1) + 1, torch.zeros_like(limit)).long()
-
-
 class RFMPModel(nn.Module):
     """The vector field with the flow-matching loss and the ODE sampler."""
 
@@ -346,73 +311,36 @@ class RFMPModel(nn.Module):
         return bool(self.image_keys) and window_length < frames_in_use
 
     def compute_loss(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> Tensor:
-        """Riemannian CFM loss, averaged over the valid (reference, draw, chunk step) entries."""
-        cfg = self.config
-        obs_pad = batch[f"{self.observation_keys[0]}_is_pad"]
-        actions, action_pad = batch[ACTION], batch[f"{ACTION}_is_pad"]
-        batch_size, num_refs, num_draws = obs_pad.shape[0], cfg.references_per_sample, cfg.samples_per_reference
-        stride, num_context = cfg.observation_stride, cfg.context_window // cfg.observation_stride
-        device = obs_pad.device
-
-        frames = {}
-        for key in self.observation_keys:
-            frames[key], num_before_start = hold_after_episode_end(batch[key], obs_pad)
-        actions, _ = hold_after_episode_end(actions, action_pad)
-
-        # Observations are `stride` frames apart. Reference j sits at window position C + j, with C = W / stride
-        # observations of context behind the first one, and needs a frame inside the episode or after its end.
-        positions = num_context + torch.arange(num_refs, device=device)
-        ref_valid = positions.unsqueeze(0) >= num_before_start  # (B, R)
-        num_previous = (positions.unsqueeze(0) - num_before_start).clamp(min=0)  # (B, R)
-        gap = sample_context_gap(num_previous.unsqueeze(-1).expand(-1, -1, num_draws), num_context, generator)
-        batch_index = torch.arange(batch_size, device=device).view(-1, 1, 1)
+        """Riemannian CFM loss on the samples of a batch of windows (`training_samples`), averaged over the valid
+        (reference, draw, chunk step) entries. Draws, in this order: the context gaps, the state noise of the context
+        and then of the reference observations, the base samples and the flow times."""
         # The encoder sees each image once: the frames in use (a reference and a context frame per draw) or, when
         # they outnumber the window's frames (many references per window), every frame of the window.
-        images_encoded = self.encodes_whole_window(obs_pad.shape[1])
-        if images_encoded:
-            frames.update({key: self.image_encoder(frames[key]) for key in self.image_keys})
+        images_encoded = self.encodes_whole_window(batch[f"{self.observation_keys[0]}_is_pad"].shape[1])
+        samples = build_training_samples(
+            batch, self.config, self.observation_keys, generator, self.image_encoder if images_encoded else None
+        )
         # Each draw gets its own state noise.
         context = self.encode_observations(
-            {key: value[batch_index, positions.view(1, -1, 1) - gap] for key, value in frames.items()},
-            perturb=True,
-            generator=generator,
-            images_encoded=images_encoded,
+            samples.context, perturb=True, generator=generator, images_encoded=images_encoded
         )  # (B, R, K, F)
         reference = self.encode_observations(
-            {
-                key: value[:, positions].unsqueeze(2).expand(-1, -1, num_draws, *value.shape[2:])
-                if key == OBS_STATE
-                else value[:, positions].unsqueeze(2)
-                for key, value in frames.items()
-            },
-            perturb=True,
-            generator=generator,
-            images_encoded=images_encoded,
+            samples.reference, perturb=True, generator=generator, images_encoded=images_encoded
         ).expand_as(context)
-
-        # The chunk of reference j is actions[stride * j : stride * j + horizon].
-        x1 = actions.unfold(1, cfg.horizon, 1)[:, ::stride].transpose(-1, -2)  # (B, R, T_a, D)
-        step_valid = ref_valid.unsqueeze(-1).expand(-1, -1, cfg.horizon)
-        if not cfg.hold_final_action:
-            step_valid = step_valid & ~action_pad.unfold(1, cfg.horizon, 1)[:, ::stride]
-        x1 = x1.unsqueeze(2).expand(-1, -1, num_draws, -1, -1).reshape(-1, cfg.horizon, self.action_dim)
-        mask = step_valid.unsqueeze(2).expand(-1, -1, num_draws, -1).reshape(-1, cfg.horizon)
-
+        num_samples = samples.gap.shape[0]
         # Mixed precision is for the image encoder: the flow on the manifold stays in float32.
-        with torch.autocast(device.type, enabled=False):
-            num_samples = x1.shape[0]
-            # One base draw per chunk, copied into every slot (paper, Sec. III-A).
-            x0 = self.base_distribution.sample(
-                (num_samples, 1), generator=generator, device=device, dtype=x1.dtype
-            ).expand_as(x1)
-            t = torch.rand(num_samples, device=device, dtype=x1.dtype, generator=generator)
-            xt, ut = self.path.sample_location_and_conditional_flow(x0, x1, t.view(-1, 1))
+        with torch.autocast(samples.gap.device.type, enabled=False):
             embedding = self.embed_observation_vector(
-                reference.reshape(num_samples, -1), context.reshape(num_samples, -1), stride * gap.reshape(num_samples)
+                reference.reshape(num_samples, -1), context.reshape(num_samples, -1), samples.gap
             )
-            vt = self.velocity(xt, t, embedding)
-            squared_error = ((vt - ut) ** 2).sum(dim=-1)  # metric norm: the embedding's inner product
-            return (squared_error * mask).sum() / mask.sum().clamp(min=1)
+            return flow_matching_loss(
+                lambda xt, t: self.velocity(xt, t, embedding),
+                self.path,
+                self.base_distribution,
+                samples.target,
+                samples.mask,
+                generator,
+            )
 
     def generate_actions(
         self,

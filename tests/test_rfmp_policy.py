@@ -7,7 +7,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot_rfmp.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.geometry.manifolds import make_manifold
 from lerobot_rfmp.geometry.ode_solvers import fixed_step_times, solve_flow
-from lerobot_rfmp.modeling_rfmp import RFMPPolicy, hold_after_episode_end, sample_context_gap
+from lerobot_rfmp.modeling_rfmp import RFMPPolicy
 from lerobot_rfmp.vector_field import MLPVectorField
 
 DIMS = {"euclidean": 2, "sphere": 3}
@@ -89,16 +89,6 @@ def test_missing_features_are_named():
 def test_dimension_that_does_not_fit_the_manifold_is_named():
     with pytest.raises(ValueError, match="`action` of dimension 1 does not fit the manifold"):
         RFMPPolicy(make_config("sphere", state_dim=3, action_dim=1))
-
-
-def test_sample_context_gap_stays_in_the_window_and_the_history():
-    num_previous = torch.tensor([0, 1, 3, 10, 100, 1000]).repeat(2000)
-    gap = sample_context_gap(num_previous, context_window=50)
-    assert (gap[num_previous == 0] == 0).all()
-    valid = num_previous > 0
-    assert (gap[valid] >= 1).all() and (gap <= num_previous.clamp(max=50)).all()
-    assert set(gap[num_previous == 3].tolist()) == {1, 2, 3}
-    assert gap[num_previous == 1000].max() == 50
 
 
 @pytest.mark.parametrize("manifold", ["euclidean", "sphere"])
@@ -263,15 +253,6 @@ def test_save_and_load_give_the_same_actions(manifold, tmp_path):
         torch.manual_seed(k)
         b = loaded.select_action(obs)
         torch.testing.assert_close(a, b, rtol=0, atol=0)
-
-
-def test_hold_after_episode_end_repeats_the_last_frame_and_counts_the_frames_before_the_start():
-    values = torch.arange(12.0).view(2, 6, 1)
-    is_pad = torch.tensor([[True, True, False, False, False, True], [False] * 6])
-    held, num_before_start = hold_after_episode_end(values, is_pad)
-    assert held[0, :, 0].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0, 4.0]
-    torch.testing.assert_close(held[1], values[1])
-    assert num_before_start.flatten().tolist() == [2, 0]
 
 
 def test_references_past_the_episode_end_train_the_policy_to_rest():
