@@ -1,7 +1,7 @@
-"""`scripts/reproduce_paper.py`: the paper's experiments for RFMP and LeRobot's diffusion policy, run end to end on
-tiny budgets (`--quick`), resumed, and the commands it builds for each experiment."""
+"""`lerobot_rfmp.experiments` (behind `scripts/reproduce_paper.py`): the paper's experiments for RFMP and LeRobot's
+diffusion policy, run end to end on tiny budgets (`--quick`), resumed, and the commands it builds for each
+experiment."""
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -11,14 +11,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lerobot_rfmp.experiments.definitions import (
+    QUICK_EXPERIMENTS,
+    TABLES,
+    Budget,
+    Experiment,
+    dataset_variant,
+    observation_type,
+    train_command,
+)
+from lerobot_rfmp.experiments.reproduction import choose_experiments
+from lerobot_rfmp.experiments.summary import summarize
+
 SCRIPT = Path(__file__).parent.parent / "scripts" / "reproduce_paper.py"
 ENV = os.environ | {"HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 ENV["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{ENV.get('PATH', '')}"
-
-spec = importlib.util.spec_from_file_location("reproduce_paper", SCRIPT)
-reproduce_paper = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(reproduce_paper)
-Experiment, Budget = reproduce_paper.Experiment, reproduce_paper.Budget
 
 
 # One experiment, to keep the suite short: S on R^2, which also runs dopri5 and draws Fig. 1. The sphere, the short
@@ -36,7 +43,7 @@ def reproduce(output_dir: Path) -> str:
 
 
 def test_short_horizons_keep_the_diffusion_unet_valid(tmp_path):
-    command = reproduce_paper.train_command(
+    command = train_command(
         "diffusion",
         Experiment("Sshape", "sphere", horizon=2),
         1,
@@ -48,7 +55,7 @@ def test_short_horizons_keep_the_diffusion_unet_valid(tmp_path):
     )
     assert "--policy.horizon=2" in command and "--policy.n_action_steps=1" in command
     assert "--policy.down_dims=[64]" in command and "--seed=1001" in command
-    rfmp = reproduce_paper.train_command(
+    rfmp = train_command(
         "rfmp", Experiment("Sshape", "sphere", horizon=4), 0, "local/x", tmp_path, tmp_path / "train", Budget(), "cpu"
     )
     assert not any("down_dims" in part for part in rfmp) and "--policy.n_action_steps=2" in rfmp
@@ -57,12 +64,10 @@ def test_short_horizons_keep_the_diffusion_unet_valid(tmp_path):
 
 def test_rfmp_trains_longer_only_where_the_experiment_says_so(tmp_path):
     def steps(policy: str, experiment, budget) -> list[str]:
-        command = reproduce_paper.train_command(
-            policy, experiment, 0, "local/x", tmp_path, tmp_path / "train", budget, "cpu"
-        )
+        command = train_command(policy, experiment, 0, "local/x", tmp_path, tmp_path / "train", budget, "cpu")
         return [part for part in command if part.startswith(("--steps=", "--save_freq="))]
 
-    wshape = next(e for e in reproduce_paper.TABLES["trajectory"] if e.shape == "WShape")
+    wshape = next(e for e in TABLES["trajectory"] if e.shape == "WShape")
     assert steps("rfmp", wshape, Budget()) == ["--steps=20000", "--save_freq=20000"]
     assert steps("diffusion", wshape, Budget()) == []
     assert steps("rfmp", Experiment("Sshape", "sphere"), Budget()) == []
@@ -72,8 +77,8 @@ def test_rfmp_trains_longer_only_where_the_experiment_says_so(tmp_path):
 
 def test_both_policies_see_the_same_information():
     for experiment in (Experiment("Sshape", "euclidean"), Experiment("JShape", "euclidean", visuomotor=True)):
-        variants = {p: reproduce_paper.dataset_variant(p, experiment)[0] for p in ("rfmp", "diffusion")}
-        obs = {p: reproduce_paper.observation_type(p, experiment) for p in ("rfmp", "diffusion")}
+        variants = {p: dataset_variant(p, experiment)[0] for p in ("rfmp", "diffusion")}
+        obs = {p: observation_type(p, experiment) for p in ("rfmp", "diffusion")}
         if experiment.visuomotor:
             assert variants == {"rfmp": "images", "diffusion": "images"} and set(obs.values()) == {"pixels_agent_pos"}
         else:
@@ -85,10 +90,9 @@ def evaluated_starts(dtwd: float) -> dict:
     return {start: {"metrics": [metrics], "is_success": [True]} for start in ("demo", "random")}
 
 
-def rfmp_result(seed: int, dtwd: float, paper_sampling_dtwd: float | None) -> dict:
-    """An RFMP run's result.json: from before the sampling temperature (`paper_sampling_dtwd` None, the rollouts
-    sampled at 1) or after it (the rollouts at the config's temperature, and at 1 under "rfmp_paper_sampling")."""
-    result = {
+def rfmp_result(seed: int, dtwd: float, paper_sampling_dtwd: float) -> dict:
+    """An RFMP run's result.json: the rollouts at the config's temperature, and at 1 under "rfmp_paper_sampling"."""
+    return {
         "experiment": {"shape": "Sshape", "manifold": "euclidean"},
         "policy": "rfmp",
         "seed": seed,
@@ -97,18 +101,28 @@ def rfmp_result(seed: int, dtwd: float, paper_sampling_dtwd: float | None) -> di
         "train_wall_s": 1.0,
         "train_steps": 5,
         "batch_size": 3,
+        "rfmp_paper_sampling": evaluated_starts(paper_sampling_dtwd),
     } | evaluated_starts(dtwd)
-    if paper_sampling_dtwd is not None:
-        result["rfmp_paper_sampling"] = evaluated_starts(paper_sampling_dtwd)
-    return result
 
 
-def test_results_from_before_the_temperature_count_for_the_paper_s_row_only():
-    results = [rfmp_result(0, 1.5, None), rfmp_result(1, 0.5, 1.0)]
-    summary = reproduce_paper.summarize(results)["sshape_euclidean_ta8"]
-    assert summary["rfmp"]["seeds"] == [1] and summary["rfmp"]["dtwd"]["mean"] == 0.5
+def test_rfmp_runs_count_at_their_temperature_and_at_the_paper_s_sampling():
+    results = [rfmp_result(0, 1.5, 2.0), rfmp_result(1, 0.5, 1.0)]
+    summary = summarize(results)["sshape_euclidean_ta8"]
+    assert set(summary) == {"rfmp", "rfmp_paper_sampling"}
+    assert summary["rfmp"]["seeds"] == [0, 1] and summary["rfmp"]["dtwd"]["mean"] == pytest.approx(1.0)
     paper = summary["rfmp_paper_sampling"]
-    assert paper["seeds"] == [0, 1] and paper["dtwd"]["mean"] == pytest.approx(1.25)
+    assert paper["seeds"] == [0, 1] and paper["dtwd"]["mean"] == pytest.approx(1.5)
+    assert summary["rfmp"]["train_steps_x_batch"] == ["5 x 3"] and summary["rfmp"]["pc_success_demo"] == 100.0
+
+
+def test_experiments_are_chosen_by_table_or_name_each_once():
+    chosen = choose_experiments(["sshape_euclidean_ta8", "trajectory", "horizon"], quick=False)
+    assert chosen[: len(TABLES["trajectory"])] == TABLES["trajectory"]
+    assert len(chosen) == len(set(chosen)) == len(TABLES["trajectory"]) + len(TABLES["horizon"]) - 2
+    assert choose_experiments(None, quick=False) == list(dict.fromkeys(e for t in TABLES.values() for e in t))
+    assert choose_experiments(None, quick=True) == QUICK_EXPERIMENTS
+    with pytest.raises(ValueError, match="unknown experiment 'sshape'"):
+        choose_experiments(["sshape"], quick=False)
 
 
 @pytest.mark.slow

@@ -1,0 +1,41 @@
+"""Running a command-line tool (`lerobot-train`, `lerobot-eval`, the LASA converter) with its output in a log."""
+
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+# A tqdm progress bar in a command's output: "  24%|###   | 1200/5000 [01:35<05:02, 12.5step/s]".
+PROGRESS = re.compile(rb"(\d+)/(\d+) \[[\d:]+<([\d:?]+)")
+PROGRESS_EVERY_S = 30.0
+
+
+def run_command(command: list[str], log: Path) -> float:
+    """Run a CLI command with its output in `log`; return its wall time. Every `PROGRESS_EVERY_S` seconds, print
+    the progress of the command's progress bar (steps done, estimated time left). Exits with the log's tail on
+    failure."""
+    print(f"$ {' '.join(command)}\n  (log: {log})", flush=True)
+    start = last_report = time.perf_counter()
+    with log.open("wb") as out:
+        process = subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=os.environ | {"PYTHONUNBUFFERED": "1"}
+        )
+        for chunk in iter(lambda: process.stdout.read1(65536), b""):
+            out.write(chunk)
+            bars = PROGRESS.findall(chunk)
+            if bars and time.perf_counter() - last_report >= PROGRESS_EVERY_S:
+                done, total, left = bars[-1]
+                print(
+                    f"  {int(done)}/{int(total)} ({100 * int(done) // int(total)} %), about {left.decode()} left",
+                    flush=True,
+                )
+                last_report = time.perf_counter()
+        returncode = process.wait()
+    if returncode != 0:
+        sys.exit(
+            f"Command failed ({returncode}); last lines of {log}:\n"
+            + "".join(log.read_text(errors="replace").splitlines(True)[-30:])
+        )
+    return time.perf_counter() - start

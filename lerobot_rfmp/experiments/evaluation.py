@@ -1,0 +1,68 @@
+"""Closed-loop evaluation of a trained policy in the LASA environment: rollouts from the demonstrations' starts and
+from random starts with their metrics, and the time of one prediction step."""
+
+import numpy as np
+
+from ..lasa import LasaDemonstrations
+from ..metrics import rollout_metrics
+from ..rollouts import LoadedPolicy, run_rollouts
+
+
+def evaluate_rollouts(
+    loaded: LoadedPolicy,
+    demonstrations: LasaDemonstrations,
+    starts: dict[str, list[int]],
+    *,
+    obs_type: str = "state",
+    episode_length: int | None = None,
+) -> dict[str, dict]:
+    """Roll the policy out from each kind of start in `starts` ({"demo": seeds, "random": seeds}) on the
+    demonstrations' shape and manifold; per kind: the visited "paths", "is_success", the `rollout_metrics` of each
+    rollout and "select_action_ms_mean"."""
+    evaluated = {}
+    for start, seeds in starts.items():
+        rollouts, seconds = run_rollouts(
+            loaded,
+            shape=demonstrations.shape,
+            manifold=demonstrations.manifold,
+            start=start,
+            seeds=seeds,
+            obs_type=obs_type,
+            episode_length=episode_length,
+        )
+        evaluated[start] = {
+            "paths": [r.positions.tolist() for r in rollouts],
+            "is_success": [r.is_success for r in rollouts],
+            "metrics": [
+                rollout_metrics(
+                    r.positions,
+                    r.actions,
+                    demonstrations.positions,
+                    r.demo_index,
+                    demonstrations.manifold,
+                    dt=1.0 / demonstrations.fps,
+                )
+                for r in rollouts
+            ],
+            "select_action_ms_mean": 1e3 * float(np.mean(seconds)),
+        }
+    return evaluated
+
+
+def time_prediction_step(loaded: LoadedPolicy, *, shape: str, manifold: str, obs_type: str, repeats: int) -> dict:
+    """`time_action_chunks` of the policy at batch size 1 on the environment's first observation, without the
+    individual times."""
+    import gymnasium as gym
+    import torch
+    from lerobot.envs.utils import preprocess_observation
+
+    from ..envs import LASA_GYM_ID
+    from ..inference_timing import time_action_chunks
+
+    env = gym.make(LASA_GYM_ID, render_mode=None, shape=shape, manifold=manifold, obs_type=obs_type)
+    observation, _ = env.reset(seed=0)
+    env.close()
+    frame = loaded.preprocessor(preprocess_observation({key: value[None] for key, value in observation.items()}))
+    frame = {key: value for key, value in frame.items() if isinstance(value, torch.Tensor)}
+    timing = time_action_chunks(loaded.policy, frame, warmup=3, repeats=repeats, max_seconds=20.0)
+    return {key: value for key, value in timing.to_dict().items() if key != "times_ms"}
