@@ -21,7 +21,6 @@ from .geometry.base_distributions import ManifoldBaseDistribution
 from .geometry.geodesic_path import GeodesicProbabilityPath
 from .geometry.manifolds import check_point_on_manifold, make_manifold
 from .geometry.ode_solvers import FIXED_STEP_SOLVERS, fixed_step_times, solve_flow
-from .hub import check_policy_config, check_push_settings, policy_model_card
 from .training_samples import build_training_samples, sample_context_gap
 from .validation import config_errors_logged
 from .vector_field import MLPVectorField
@@ -63,7 +62,7 @@ class RFMPPolicy(PreTrainedPolicy):
             dataset_stats: Unused: normalization is done by the processors. Accepted for LeRobot's factory.
             **kwargs: Further factory arguments (such as `dataset_meta`), unused.
         """
-        check_policy_config(config)
+        _require_rfmp_config(config)
         super().__init__(config)
         config.validate_features()
         self.config = config
@@ -88,9 +87,15 @@ class RFMPPolicy(PreTrainedPolicy):
             _LOADING_CHECKPOINT.reset(token)
 
     def get_optim_params(self) -> dict:
-        # Called once at the start of every training run: fail before training, not at the final push.
-        check_push_settings(self.config)
+        # LeRobot calls this once per training run (fresh or resumed), before the first update, and nowhere else.
+        self.check_before_training()
         return self.model.parameters()
+
+    def check_before_training(self) -> None:
+        """Fail now, not after training: a run that ends in a push needs a well-formed `repo_id` and a Hub token."""
+        from .hub.checks import check_push_settings  # the Hub code only when training
+
+        check_push_settings(self.config)
 
     def reset(self):
         """Clear the observation history and the action queue (call at the start of every episode)."""
@@ -229,8 +234,25 @@ class RFMPPolicy(PreTrainedPolicy):
             raise ValueError(f"'{key}' is not on the manifold '{self.config.manifold}': {reason}.")
 
     def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):
-        """The Hub model card of this policy (see `lerobot_rfmp.hub.policy_model_card`); LeRobot's push calls it."""
+        """The Hub model card of this policy (`lerobot_rfmp.hub.model_card`); LeRobot's push calls it."""
+        from .hub.model_card import policy_model_card  # the Hub code only when pushing
+
         return policy_model_card(self, dataset_repo_id, license, tags, cfg=cfg, dataset_meta=dataset_meta)
+
+
+def _require_rfmp_config(config) -> None:
+    """Raise TypeError with the way out if `config` is not an RFMPConfig (a checkpoint of another policy type).
+
+    `RFMPPolicy.from_pretrained` builds the policy from whatever config the checkpoint's `config.json` names.
+    """
+    if not isinstance(config, RFMPConfig):
+        policy_type = getattr(config, "type", type(config).__name__)
+        raise TypeError(
+            f"This checkpoint holds a '{policy_type}' policy ({type(config).__name__}), not an RFMP one "
+            f"(type 'rfmp'). Load it with its own class: "
+            f"`lerobot.policies.factory.get_policy_class('{policy_type}').from_pretrained(...)`, or let "
+            "`lerobot-eval --policy.path=...` pick the class from config.json."
+        )
 
 
 class RFMPModel(nn.Module):

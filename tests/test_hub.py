@@ -22,9 +22,10 @@ from huggingface_hub.repocard import RepoCard
 from safetensors.torch import load as safetensors_load
 from safetensors.torch import load_file
 
-from lerobot_rfmp import hub
 from lerobot_rfmp.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.datasets import convert_lasa as convert_module
+from lerobot_rfmp.hub import checks
+from lerobot_rfmp.hub.eval_results import main as push_eval_results_main
 
 BIN = Path(sys.executable).parent
 POLICY_REPO = "alice/rfmp_lasa_sshape"
@@ -67,31 +68,23 @@ def fake_hub(monkeypatch):
 @pytest.mark.parametrize("repo_id", ["rfmp_lasa_sshape", "alice/team/rfmp", "alice/", "/rfmp", "alice/bad name", ""])
 def test_check_repo_id_rejects_malformed_ids(repo_id):
     with pytest.raises(ValueError, match=r"--policy.repo_id must have the form USER/NAME"):
-        hub.check_repo_id(repo_id, "--policy.repo_id")
+        checks.check_repo_id(repo_id, "--policy.repo_id")
 
 
 def test_check_repo_id_accepts_user_slash_name():
-    assert hub.check_repo_id("alice/rfmp_lasa-sshape.v1", "--repo-id") == "alice/rfmp_lasa-sshape.v1"
+    assert checks.check_repo_id("alice/rfmp_lasa-sshape.v1", "--repo-id") == "alice/rfmp_lasa-sshape.v1"
 
 
 def test_check_token_says_how_to_log_in(no_token):
-    with pytest.raises(hub.MissingHubTokenError, match=r"hf auth login.*HF_TOKEN.*--policy.push_to_hub=false"):
-        hub.check_push_settings(RFMPConfig(push_to_hub=True, repo_id="alice/rfmp"))
-    hub.check_push_settings(RFMPConfig(push_to_hub=False, repo_id="alice/rfmp"))  # nothing to check without a push
-    hub.check_push_settings(RFMPConfig())  # push_to_hub defaults to True; LeRobot itself asks for the repo_id
+    with pytest.raises(checks.MissingHubTokenError, match=r"hf auth login.*HF_TOKEN.*--policy.push_to_hub=false"):
+        checks.check_push_settings(RFMPConfig(push_to_hub=True, repo_id="alice/rfmp"))
+    checks.check_push_settings(RFMPConfig(push_to_hub=False, repo_id="alice/rfmp"))  # nothing to check without a push
+    checks.check_push_settings(RFMPConfig())  # push_to_hub defaults to True; LeRobot itself asks for the repo_id
 
 
 def test_check_push_settings_checks_the_repo_id_first(no_token):
     with pytest.raises(ValueError, match="USER/NAME"):
-        hub.check_push_settings(RFMPConfig(push_to_hub=True, repo_id="rfmp"))
-
-
-def test_check_policy_config_names_the_other_type():
-    from lerobot.policies.act.configuration_act import ACTConfig
-
-    with pytest.raises(TypeError, match=r"'act' policy.*get_policy_class\('act'\)"):
-        hub.check_policy_config(ACTConfig())
-    hub.check_policy_config(RFMPConfig())
+        checks.check_push_settings(RFMPConfig(push_to_hub=True, repo_id="rfmp"))
 
 
 def test_loading_a_checkpoint_of_another_policy_type_says_so(tmp_path):
@@ -309,7 +302,7 @@ def test_lerobot_eval_by_repo_id_and_results_on_the_card(pushed_policy, tmp_path
     eval_info = json.loads((eval_dir / "eval_info.json").read_text())
     assert eval_info["overall"]["n_episodes"] == 1
 
-    # `python -m lerobot_rfmp.hub` rewrites the card of the pushed policy with the results.
+    # `lerobot-rfmp-push-eval-results` rewrites the card of the pushed policy with the results.
     repo = pushed_policy.hub.repo(POLICY_REPO)
     with FakeHub() as server:
         server.repos[("model", POLICY_REPO)] = copy.deepcopy(repo)
@@ -317,7 +310,7 @@ def test_lerobot_eval_by_repo_id_and_results_on_the_card(pushed_policy, tmp_path
         monkeypatch.setattr(hub_constants, "HF_HUB_OFFLINE", False)
         monkeypatch.setenv("HF_TOKEN", "hf_dummy_token")
         shown_command = " ".join(["lerobot-eval", *eval_command[1:-1]])
-        hub.main(
+        push_eval_results_main(
             [
                 *("--checkpoint", str(pushed_policy.checkpoint)),
                 *("--eval-info", str(eval_dir / "eval_info.json")),
@@ -346,8 +339,6 @@ def test_training_with_a_repo_id_and_no_token_stops_before_training(sshape_datas
 
 
 def test_hub_command_checks_its_paths_before_anything_else(tmp_path, capsys):
-    from lerobot_rfmp.hub import main
-
     eval_info = tmp_path / "eval_info.json"
     eval_info.write_text("{}")
     for argv, message in [
@@ -355,7 +346,7 @@ def test_hub_command_checks_its_paths_before_anything_else(tmp_path, capsys):
         (["--checkpoint", str(tmp_path), "--eval-info", str(eval_info)], "no config.json or model.safetensors"),
     ]:
         with pytest.raises(SystemExit) as exit_info:
-            main([*argv, "--repo-id", "user/name"])
+            push_eval_results_main([*argv, "--repo-id", "user/name"])
         assert exit_info.value.code == 2
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err

@@ -12,6 +12,7 @@ from lerobot_rfmp.lasa import (
     projection_centre,
     unproject_from_sphere,
 )
+from lerobot_rfmp.lasa.data import parse_task_description, task_description
 
 
 def test_shape_names():
@@ -83,3 +84,11 @@ def test_results_are_cached_and_read_only():
 def test_unknown_names(shape, manifold, message):
     with pytest.raises(ValueError, match=rf"Unknown LASA {message} .*Valid names: .*"):
         load_demonstrations(shape, manifold)
+
+
+@pytest.mark.parametrize("shape, manifold", [("Sshape", "euclidean"), ("Multi_Models_1", "sphere")])
+def test_task_descriptions_parse_back(shape, manifold):
+    task = task_description(shape, manifold)
+    assert parse_task_description(task) == (shape, manifold)
+    for other in ("Pick up the cube", task + " twice", task.replace(shape, "two words")):
+        assert parse_task_description(other) is None

@@ -160,6 +160,13 @@ def test_batch_without_action_is_named():
         RFMPPolicy(config).forward(batch)
 
 
+def test_a_config_of_another_policy_type_is_refused_with_the_way_out():
+    from lerobot.policies.act.configuration_act import ACTConfig
+
+    with pytest.raises(TypeError, match=r"'act' policy.*get_policy_class\('act'\)"):
+        RFMPPolicy(ACTConfig())
+
+
 def test_bad_observations_at_inference_are_named():
     policy = RFMPPolicy(make_config("sphere"))
     with pytest.raises(ValueError, match="no 'observation.state'"):

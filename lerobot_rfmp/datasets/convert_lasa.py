@@ -32,7 +32,7 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
 
-from lerobot_rfmp.hub import MissingHubTokenError, check_repo_id, check_token, lasa_dataset_card_kwargs
+from lerobot_rfmp.hub.checks import MissingHubTokenError, check_repo_id, check_token
 from lerobot_rfmp.lasa import (
     AVAILABLE_SHAPES,
     MANIFOLDS,
@@ -40,6 +40,7 @@ from lerobot_rfmp.lasa import (
     load_demonstrations,
     render_observation_image,
 )
+from lerobot_rfmp.lasa.dataset_card import lasa_dataset_card_kwargs
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
 
 _AXIS_NAMES = {"euclidean": ["x", "y"], "sphere": ["x", "y", "z"]}

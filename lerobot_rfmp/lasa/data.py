@@ -9,6 +9,7 @@ kept, the last one included (indices 4, 9, ..., 999), which gives 200 steps that
 
 import functools
 import importlib.util
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,6 +38,24 @@ AVAILABLE_SHAPES: tuple[str, ...] = (*LASA_SHAPES, MULTI_L)
 MANIFOLDS: tuple[str, ...] = ("euclidean", "sphere")
 
 
+_SURFACE_NAMES = {"euclidean": "plane", "sphere": "sphere"}
+_TASK_TEMPLATE = "Draw the LASA {shape} on the {surface}"
+
+
+def task_description(shape: str, manifold: str) -> str:
+    """The task string of a LASA dataset and environment, e.g. "Draw the LASA Sshape on the sphere"."""
+    return _TASK_TEMPLATE.format(shape=shape, surface=_SURFACE_NAMES[manifold])
+
+
+def parse_task_description(task: str) -> tuple[str, str] | None:
+    """(shape, manifold) of a `task_description` string, or None for any other task."""
+    for manifold, surface in _SURFACE_NAMES.items():
+        match = re.fullmatch(_TASK_TEMPLATE.format(shape=r"(\S+)", surface=surface), task)
+        if match:
+            return match.group(1), manifold
+    return None
+
+
 @dataclass(frozen=True, eq=False)
 class LasaDemonstrations:
     """The demonstrations of one LASA shape on one manifold.
@@ -59,8 +78,8 @@ class LasaDemonstrations:
 
     @property
     def task(self) -> str:
-        """The task string of the dataset and the environment, e.g. "Draw the LASA Sshape on the sphere"."""
-        return f"Draw the LASA {self.shape} on the {'plane' if self.manifold == 'euclidean' else 'sphere'}"
+        """The task string of the dataset and the environment (see `task_description`)."""
+        return task_description(self.shape, self.manifold)
 
     @property
     def n_demos(self) -> int:
