@@ -4,7 +4,7 @@
 PYTHON ?= python3
 UV := $(PYTHON) -m uv
 # One intra-op thread per process: on a small CPU, LeRobot's data-loader worker and the trainer then share the
-# cores instead of spinning against each other (measured 10x faster training steps on 2 cores).
+# cores instead of spinning against each other (the README says by how much).
 export OMP_NUM_THREADS ?= 1
 export HF_HUB_OFFLINE ?= 1
 
