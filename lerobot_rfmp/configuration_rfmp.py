@@ -5,8 +5,8 @@ from dataclasses import dataclass, field
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamConfig
 
-from .geometry.manifolds import factor_slices, parse_manifold_spec
-from .geometry.ode_solvers import FIXED_STEP_SOLVERS, ODE_SOLVERS
+from .geometry.manifolds import factor_slices, is_euclidean, parse_manifold_spec
+from .geometry.ode_solvers import check_solver
 from .validation import (
     AT_LEAST_ONE,
     NON_NEGATIVE,
@@ -226,14 +226,7 @@ class RFMPConfig(PreTrainedConfig):
             {name: getattr(self, name) for name in SAMPLING_SETTINGS},
             {name: SETTING_INTERVALS[name] for name in SAMPLING_SETTINGS if name in SETTING_INTERVALS},
         )
-        if self.ode_solver not in ODE_SOLVERS:
-            raise ValueError(f"`ode_solver` must be one of {ODE_SOLVERS}. Got {self.ode_solver}.")
-        factors = parse_manifold_spec(self.manifold) if self.ode_solver == "dopri5" else ()
-        if factors and (len(factors) > 1 or factors[0][0] != "euclidean"):
-            raise ValueError(
-                f"The 'dopri5' solver only integrates on Euclidean spaces; use one of {FIXED_STEP_SOLVERS} on "
-                f"manifold='{self.manifold}'."
-            )
+        check_solver(self.ode_solver, is_euclidean(self.manifold), self.manifold)
 
     def get_optimizer_preset(self) -> AdamConfig:
         return AdamConfig(

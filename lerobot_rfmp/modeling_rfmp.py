@@ -8,7 +8,6 @@ import copy
 from collections import deque
 from pathlib import Path
 
-import geoopt
 import numpy as np
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
@@ -20,7 +19,7 @@ from .flow_matching import flow_matching_loss
 from .geometry.base_distributions import ManifoldBaseDistribution
 from .geometry.geodesic_path import GeodesicProbabilityPath
 from .geometry.manifolds import check_point_on_manifold, make_manifold
-from .geometry.ode_solvers import FIXED_STEP_SOLVERS, fixed_step_times, solve_flow
+from .geometry.ode_solvers import sample_flow
 from .training_samples import build_training_samples, sample_context_gap
 from .validation import config_errors_logged
 from .vector_field import MLPVectorField
@@ -385,18 +384,15 @@ class RFMPModel(nn.Module):
                 (batch_size,), temperature=cfg.sampling_temperature, device=reference.device, dtype=reference.dtype
             )
         x0 = noise.repeat(1, cfg.horizon).view(batch_size, cfg.horizon, -1)
-
-        times = fixed_step_times(cfg.ode_solver, cfg.ode_steps) if cfg.ode_solver in FIXED_STEP_SOLVERS else ()
-        conditioned = self.vector_field.condition_on(self.embed_observation_vector(reference, context, gap), times)
-
-        if cfg.ode_solver == "euler" and isinstance(self.manifold, geoopt.Euclidean) and not return_trajectory:
-            # On R^n the step is x + h v, with no projection or exponential map: the folded field runs it.
-            return conditioned.euler_solve(x0.flatten(1)).view_as(x0)
-
-        def field(t: Tensor, x: Tensor) -> Tensor:
-            return self.manifold.proju(x, conditioned(x.flatten(1), float(t)).view_as(x))
-
-        chunk = solve_flow(
-            field, x0, self.manifold, cfg.ode_solver, cfg.ode_steps, cfg.ode_atol, cfg.ode_rtol, return_trajectory
+        embedding = self.embed_observation_vector(reference, context, gap)
+        # The solver hands its time grid to the field, which prepares its time-dependent terms for it.
+        return sample_flow(
+            lambda times: self.vector_field.condition_on(embedding, times),
+            x0,
+            self.manifold,
+            cfg.ode_solver,
+            cfg.ode_steps,
+            cfg.ode_atol,
+            cfg.ode_rtol,
+            return_trajectory,
         )
-        return self.manifold.projx(chunk)

@@ -77,7 +77,8 @@ class MLPVectorField(nn.Module):
 
     def condition_on(self, condition_embedding: torch.Tensor, times: Sequence[float] = ()) -> "ConditionedVectorField":
         """The field for one observation embedding (N, hidden_dim) at times shared by the batch, for the sampler;
-        the biases at `times` (the solver's evaluation times) are computed in advance, all at once."""
+        the biases at `times` (the solver's time grid, `ode_solvers.time_grid`) are computed in advance, all at once,
+        and found by their index in `times` (`ConditionedVectorField.at_grid`)."""
         return ConditionedVectorField(self._folded_weights(tuple(times)), condition_embedding)
 
     def _folded_weights(self, times: tuple[float, ...]) -> "FoldedWeights":
@@ -132,17 +133,16 @@ class FoldedWeights:
         # then needs t b_out W_1 more in its bias.
         output_bias_in_first = self.output[1] @ self.layers[0][0]
         self.euler_first_biases_at_times = self.first_biases_at_times + grid.unsqueeze(-1) * output_bias_in_first
-        self._hidden_biases_at = {t: [biases[i] for biases in per_layer[1:]] for i, t in enumerate(times)}
+        # The biases of the layers after the first at each prepared time, by the time's index.
+        self.hidden_biases_at_times = [[biases[i] for biases in per_layer[1:]] for i in range(len(times))]
 
     def first_bias(self, t: float) -> torch.Tensor:
-        """The first layer's time-dependent bias at an unprepared time t, without the condition."""
+        """The first layer's time-dependent bias at any time t, without the condition."""
         _, bias, time_weight = self.layers[0]
         return torch.add(bias, time_weight, alpha=t)
 
     def hidden_biases(self, t: float) -> list[torch.Tensor]:
-        """The time-dependent biases of the layers after the first at time t."""
-        if t in self._hidden_biases_at:
-            return self._hidden_biases_at[t]
+        """The time-dependent biases of the layers after the first at any time t."""
         return [torch.add(bias, time_weight, alpha=t) for _, bias, time_weight in self.layers[1:]]
 
 
@@ -154,21 +154,23 @@ class ConditionedVectorField:
         self.folded = folded
         self.condition = condition_embedding * folded.first_beta
 
-    @functools.cached_property  # on the first call: `euler_solve` prepares its own first biases
-    def _first_bias_at(self) -> dict[float, torch.Tensor]:
-        first_biases = torch.add(self.folded.first_biases_at_times, self.condition).unbind(0)
-        return dict(zip(self.folded.times, first_biases, strict=True))
+    @functools.cached_property  # on the first call at a prepared time: `euler_solve` prepares its own first biases
+    def _first_biases_at_times(self) -> tuple[torch.Tensor, ...]:
+        return torch.add(self.folded.first_biases_at_times, self.condition).unbind(0)
 
     def __call__(self, x: torch.Tensor, t: float) -> torch.Tensor:
-        """x: (N, state_dim), t: the flow time of every row."""
-        first = self._first_bias_at.get(t)
-        if first is None:
-            first = self.folded.first_bias(t) + self.condition
-        return torch.addmm(self.folded.output[1], self._hidden(x, first, t), self.folded.output[0])
+        """x: (N, state_dim), t: the flow time of every row, any time (the adaptive solver's)."""
+        hidden = self._hidden(x, self.folded.first_bias(t) + self.condition, self.folded.hidden_biases(t))
+        return torch.addmm(self.folded.output[1], hidden, self.folded.output[0])
 
-    def _hidden(self, x: torch.Tensor, first_bias: torch.Tensor, t: float) -> torch.Tensor:
+    def at_grid(self, x: torch.Tensor, index: int) -> torch.Tensor:
+        """x: (N, state_dim), at the prepared time `times[index]` of every row (`MLPVectorField.condition_on`)."""
+        hidden = self._hidden(x, self._first_biases_at_times[index], self.folded.hidden_biases_at_times[index])
+        return torch.addmm(self.folded.output[1], hidden, self.folded.output[0])
+
+    def _hidden(self, x: torch.Tensor, first_bias: torch.Tensor, hidden_biases: list[torch.Tensor]) -> torch.Tensor:
         h = x
-        for (weight, _, _), bias in zip(self.folded.layers, [first_bias, *self.folded.hidden_biases(t)], strict=True):
+        for (weight, _, _), bias in zip(self.folded.layers, [first_bias, *hidden_biases], strict=True):
             h = F.silu(torch.addmm(bias, h, weight), inplace=True)  # on addmm's fresh output: one allocation less
         return h
 
@@ -183,8 +185,9 @@ class ConditionedVectorField:
         """
         times = self.folded.times
         first_biases = torch.add(self.folded.euler_first_biases_at_times, self.condition).unbind(0)
+        steps = zip(times, (*times[1:], 1.0), first_biases, self.folded.hidden_biases_at_times, strict=True)
         weight, bias = self.folded.output
         y = x0
-        for t, next_t, first in zip(times, (*times[1:], 1.0), first_biases, strict=True):
-            y = torch.addmm(y, self._hidden(y, first, t), weight, alpha=next_t - t)
+        for t, next_t, first, hidden in steps:
+            y = torch.addmm(y, self._hidden(y, first, hidden), weight, alpha=next_t - t)
         return y + bias

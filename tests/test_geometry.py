@@ -6,8 +6,8 @@ import torch
 
 from lerobot_rfmp.geometry.base_distributions import ManifoldBaseDistribution
 from lerobot_rfmp.geometry.geodesic_path import GeodesicProbabilityPath
-from lerobot_rfmp.geometry.manifolds import check_point_on_manifold, make_manifold, parse_manifold_spec
-from lerobot_rfmp.geometry.ode_solvers import FIXED_STEP_SOLVERS, solve_flow
+from lerobot_rfmp.geometry.manifolds import check_point_on_manifold, is_euclidean, make_manifold, parse_manifold_spec
+from lerobot_rfmp.geometry.ode_solvers import FIXED_STEP_SOLVERS, sample_flow, solve_flow, time_grid
 
 SPECS = [("euclidean", 2), ("sphere", 3), ("euclidean:3,sphere:4,euclidean:1", 8)]
 
@@ -181,6 +181,76 @@ def test_dopri5_solves_a_euclidean_ode():
 def test_dopri5_refuses_a_sphere():
     with pytest.raises(ValueError, match="Euclidean"):
         solve_flow(lambda t, x: x, torch.tensor([[0.0, 0.0, 1.0]]), make_manifold("sphere", 3), "dopri5")
+
+
+@pytest.mark.parametrize("method", FIXED_STEP_SOLVERS)
+def test_a_fixed_step_solve_evaluates_the_field_at_its_time_grid_in_order(method):
+    seen = []
+    solve_flow(
+        lambda t, x: seen.append(t) or torch.zeros_like(x), torch.zeros(1, 2), make_manifold("euclidean", 2), method, 4
+    )
+    grid = time_grid(method, 4)
+    assert seen == sorted(seen) and set(seen) == set(grid)
+    assert len(seen) == 4 * {"euler": 1, "midpoint": 2, "rk4": 4}[method]
+    assert grid[:: len(grid) // 4] == tuple(k / 4 for k in range(4))  # each step's first stage at its start
+
+
+class RecordingField:
+    """A `GridVectorField` that records how the sampler calls it and does not move the points."""
+
+    def __init__(self, grid):
+        self.grid, self.calls = grid, []
+
+    def __call__(self, x, t):
+        self.calls.append(("time", t))
+        return torch.zeros_like(x)
+
+    def at_grid(self, x, index):
+        self.calls.append(("grid", index))
+        return torch.zeros_like(x)
+
+    def euler_solve(self, x0):
+        self.calls.append(("fused euler",))
+        return x0
+
+
+def recording_fields():
+    """A `prepare_field` for `sample_flow` and the fields it prepared."""
+    fields = []
+
+    def prepare(grid):
+        fields.append(RecordingField(grid))
+        return fields[-1]
+
+    return prepare, fields
+
+
+@pytest.mark.parametrize(
+    "spec,method,trajectory,calls",
+    [
+        ("euclidean", "euler", False, [("fused euler",)]),
+        ("euclidean", "euler", True, [("grid", i) for i in range(3)]),  # the fused steps keep no trajectory
+        ("sphere", "euler", False, [("grid", i) for i in range(3)]),
+        ("sphere", "midpoint", False, [("grid", i) for i in range(6)]),
+        ("sphere", "rk4", False, [("grid", i) for k in range(3) for i in (3 * k, 3 * k + 1, 3 * k + 1, 3 * k + 2)]),
+    ],
+)
+def test_the_sampler_picks_the_solver_path_and_names_the_grid_times_by_index(spec, method, trajectory, calls):
+    prepare, fields = recording_fields()
+    x0 = torch.nn.functional.normalize(torch.ones(2, 4, 3), dim=-1)  # 2 chunks of 4 points on S^2 or in R^3
+    result = sample_flow(prepare, x0, make_manifold(spec, 3), method, 3, 1e-4, 1e-4, return_trajectory=trajectory)
+    assert len(fields) == 1 and fields[0].grid == time_grid(method, 3) and fields[0].calls == calls
+    assert result.shape == ((4,) if trajectory else ()) + x0.shape
+    torch.testing.assert_close(result[-1] if trajectory else result, x0)
+
+
+def test_the_sampler_runs_dopri5_at_any_time_on_r_n_only():
+    prepare, fields = recording_fields()
+    sample_flow(prepare, torch.zeros(2, 4, 3), make_manifold("euclidean", 3), "dopri5", 3, 1e-4, 1e-4)
+    assert fields[0].grid == () and {call[0] for call in fields[0].calls} == {"time"}
+    with pytest.raises(ValueError, match="only integrates on Euclidean spaces"):
+        sample_flow(prepare, torch.tensor([[0.0, 0.0, 1.0]]), make_manifold("sphere", 3), "dopri5", 3, 1e-4, 1e-4)
+    assert is_euclidean("euclidean") and not is_euclidean("sphere") and not is_euclidean("euclidean:2,euclidean:1")
 
 
 @pytest.mark.parametrize(

@@ -6,7 +6,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 
 from lerobot_rfmp.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.geometry.manifolds import make_manifold
-from lerobot_rfmp.geometry.ode_solvers import fixed_step_times, solve_flow
+from lerobot_rfmp.geometry.ode_solvers import solve_flow, time_grid
 from lerobot_rfmp.modeling_rfmp import RFMPPolicy
 from lerobot_rfmp.vector_field import MLPVectorField
 
@@ -303,7 +303,10 @@ def test_the_sampler_s_conditioned_field_equals_the_training_forward():
     x, condition = torch.randn(6, 16), torch.randn(6, 9)
     embedding = field.embed_condition(condition)
     conditioned = field.condition_on(embedding, times=(0.0, 0.35))
-    for t in (0.0, 0.35, 1.0):  # two prepared times and one computed on the call
+    for index, t in enumerate((0.0, 0.35)):  # the prepared times, named by their index
+        expected = field(x, torch.full((6, 1), t), embedding)
+        torch.testing.assert_close(conditioned.at_grid(x, index), expected, atol=1e-5, rtol=1e-5)
+    for t in (0.0, 0.35, 1.0):  # any time, computed on the call
         expected = field(x, torch.full((6, 1), t), embedding)
         torch.testing.assert_close(conditioned(x, t), expected, atol=1e-5, rtol=1e-5)
 
@@ -324,7 +327,7 @@ def test_the_euclidean_euler_sampler_equals_euler_steps_of_the_training_forward(
             "euler",
             num_steps,
         )
-        solved = field.condition_on(embedding, fixed_step_times("euler", num_steps)).euler_solve(x0)
+        solved = field.condition_on(embedding, time_grid("euler", num_steps)).euler_solve(x0)
     torch.testing.assert_close(solved, expected, atol=1e-5, rtol=1e-5)
 
 
@@ -336,7 +339,8 @@ def test_the_sampler_s_folded_weights_follow_every_parameter_update():
     def sampled_and_expected():
         with torch.no_grad():
             embedding = field.embed_condition(condition)
-            return field.condition_on(embedding, times=(0.5,))(x, 0.5), field(x, torch.full((2, 1), 0.5), embedding)
+            sampled = field.condition_on(embedding, times=(0.5,)).at_grid(x, 0)
+            return sampled, field(x, torch.full((2, 1), 0.5), embedding)
 
     first, expected = sampled_and_expected()
     torch.testing.assert_close(first, expected, atol=1e-5, rtol=1e-5)

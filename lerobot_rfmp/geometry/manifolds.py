@@ -110,6 +110,13 @@ def make_manifold(spec: str, dim: int) -> geoopt.Manifold:
     return geoopt.ProductManifold(*[(_factor(name), size) for name, size in factors])
 
 
+@functools.cache  # asked for by the settings check of every prediction, always with the same spec
+def is_euclidean(spec: str) -> bool:
+    """Whether the spec names R^D: what `make_manifold` builds as a `geoopt.Euclidean` (a product is not one)."""
+    factors = parse_manifold_spec(spec)
+    return len(factors) == 1 and factors[0][0] == "euclidean"
+
+
 @functools.cache  # asked for by the input checks of every prediction, always with the same spec
 def factor_slices(spec: str, dim: int) -> tuple[tuple[str, slice], ...]:
     """The ``(factor name, slice of the last dimension)`` of each factor: used by per-factor code."""

@@ -3,11 +3,17 @@
 Fixed-step solvers on any manifold step with the exponential map: ``euler``, ``midpoint`` and ``rk4``, where the
 velocities of the intermediate stages are brought back to the current point by geoopt's vector transport before
 they are combined (on R^d this is the classical Runge-Kutta method). ``dopri5`` is the adaptive Dormand-Prince
-solver of torchdyn, as in the RFMP paper, and only applies to Euclidean spaces.
+solver of torchdyn, as in the RFMP paper, and only applies to Euclidean spaces (`check_solver`).
+
+A fixed-step solve evaluates the field on a grid of times known in advance (`time_grid`) and names each time by its
+index in the grid, so that a field prepared for the grid (`GridVectorField`) finds its precomputed terms by index.
+`sample_flow` is the policy's sampler: it picks the solver path, the fused Euler steps on R^n included;
+`solve_flow` integrates any field ``v(t, x)``.
 """
 
 import functools
 from collections.abc import Callable
+from typing import Protocol
 
 import geoopt
 import torch
@@ -18,38 +24,83 @@ ODE_SOLVERS = (*FIXED_STEP_SOLVERS, "dopri5")
 VectorField = Callable[[float | torch.Tensor, torch.Tensor], torch.Tensor]
 """``v(t, x) -> dx/dt``, tangent at ``x``; ``t`` is a float for the fixed-step solvers, a 0-dim tensor for dopri5."""
 
-# The fraction of the step h at which each stage of a fixed-step method evaluates the field.
-_STAGE_FRACTIONS = {"euler": (0.0,), "midpoint": (0.0, 0.5), "rk4": (0.0, 0.5, 0.5, 1.0)}
+# The distinct fractions of the step h at which the stages of a fixed-step method evaluate the field: rk4's two
+# middle stages both evaluate it at t + h / 2.
+_STAGE_FRACTIONS = {"euler": (0.0,), "midpoint": (0.0, 0.5), "rk4": (0.0, 0.5, 1.0)}
 
 
-def _stage_times(method: str, t: float, h: float) -> list[float]:
-    return [t + fraction * h for fraction in _STAGE_FRACTIONS[method]]
+class GridVectorField(Protocol):
+    """A learned field on flattened points (N, state_dim), giving ambient velocities (the solver projects them),
+    prepared for the times of one grid."""
+
+    def __call__(self, x: torch.Tensor, t: float) -> torch.Tensor:
+        """The field at any time t (the adaptive solver's)."""
+
+    def at_grid(self, x: torch.Tensor, index: int) -> torch.Tensor:
+        """The field at the grid's time number `index`."""
+
+    def euler_solve(self, x0: torch.Tensor) -> torch.Tensor:
+        """x(1) by Euler's method on R^n with a step from each grid time to the next (the last one to 1)."""
+
+
+def check_solver(method: str, euclidean: bool, manifold_name: str) -> None:
+    """Raise ValueError unless `method` is a solver that integrates on the manifold (`euclidean`: whether it is R^n).
+
+    The one place of these rules: `RFMPConfig` checks its settings with it, the solvers their arguments.
+    """
+    if method not in ODE_SOLVERS:
+        raise ValueError(f"`ode_solver` must be one of {ODE_SOLVERS}. Got '{method}'.")
+    if method == "dopri5" and not euclidean:
+        raise ValueError(
+            f"The 'dopri5' solver only integrates on Euclidean spaces; use one of {FIXED_STEP_SOLVERS} on "
+            f"manifold '{manifold_name}'."
+        )
 
 
 @functools.cache  # asked for once per action chunk, always with the config's solver
-def fixed_step_times(method: str, num_steps: int) -> tuple[float, ...]:
-    """Every time at which `solve_flow` evaluates the field with a fixed-step method, exactly as it passes them, so
-    that a field can prepare its time-dependent terms for all of them at once."""
+def time_grid(method: str, num_steps: int) -> tuple[float, ...]:
+    """The times at which a fixed-step solve evaluates the field, step by step: step k's stage times are the
+    entries k * S to k * S + S - 1, with the S = len(_STAGE_FRACTIONS[method]) distinct stage fractions."""
+    if num_steps < 1:
+        raise ValueError(f"A fixed-step solver needs at least one step. Got num_steps={num_steps}.")
     h = 1.0 / num_steps
-    return tuple(sorted({time for k in range(num_steps) for time in _stage_times(method, k * h, h)}))
+    return tuple(k * h + fraction * h for k in range(num_steps) for fraction in _STAGE_FRACTIONS[method])
 
 
-def _fixed_step(manifold: geoopt.Manifold, field: VectorField, x: torch.Tensor, t: float, h: float, method: str):
-    times = _stage_times(method, t, h)
+def _fixed_step(manifold: geoopt.Manifold, field, x: torch.Tensor, first: int, h: float, method: str):
+    """One step from x; `field(i, x)` is the velocity at grid time i, `first` the index of the step's start."""
     if method == "euler":
-        return manifold.expmap(x, h * field(times[0], x))
-    k1 = field(times[0], x)
+        return manifold.expmap(x, h * field(first, x))
+    k1 = field(first, x)
     if method == "midpoint":
         x_mid = manifold.expmap(x, 0.5 * h * k1)
-        k2 = manifold.transp(x_mid, x, field(times[1], x_mid))
+        k2 = manifold.transp(x_mid, x, field(first + 1, x_mid))
         return manifold.expmap(x, h * k2)
     x2 = manifold.expmap(x, 0.5 * h * k1)
-    k2 = manifold.transp(x2, x, field(times[1], x2))
+    k2 = manifold.transp(x2, x, field(first + 1, x2))
     x3 = manifold.expmap(x, 0.5 * h * k2)
-    k3 = manifold.transp(x3, x, field(times[2], x3))
+    k3 = manifold.transp(x3, x, field(first + 1, x3))
     x4 = manifold.expmap(x, h * k3)
-    k4 = manifold.transp(x4, x, field(times[3], x4))
+    k4 = manifold.transp(x4, x, field(first + 2, x4))
     return manifold.expmap(x, h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+
+
+def _solve_fixed_step(field, x0, manifold, method: str, num_steps: int, return_trajectory: bool) -> torch.Tensor:
+    h, num_stage_times = 1.0 / num_steps, len(_STAGE_FRACTIONS[method])
+    trajectory = [x0]
+    for k in range(num_steps):
+        trajectory.append(_fixed_step(manifold, field, trajectory[-1], k * num_stage_times, h, method))
+    return torch.stack(trajectory) if return_trajectory else trajectory[-1]
+
+
+def _solve_dopri5(field: VectorField, x0: torch.Tensor, atol: float, rtol: float, return_trajectory: bool):
+    from torchdyn.numerics import odeint
+
+    if return_trajectory:
+        raise ValueError("`return_trajectory` needs a fixed-step solver: the steps of 'dopri5' are adaptive.")
+    t_span = torch.tensor([0.0, 1.0], device=x0.device, dtype=x0.dtype)
+    _, trajectory = odeint(field, x0, t_span, solver="dopri5", atol=atol, rtol=rtol)
+    return trajectory[-1]
 
 
 def solve_flow(
@@ -65,7 +116,7 @@ def solve_flow(
     """Integrate ``dx/dt = field(t, x)`` from ``x0`` at t = 0 to t = 1 and return x(1).
 
     Args:
-        field: The vector field ``v(t, x)``.
+        field: The vector field ``v(t, x)``, tangent at x.
         x0: Base samples, shape (..., D), on ``manifold``.
         manifold: The geoopt manifold the points live on.
         method: One of ``ODE_SOLVERS``.
@@ -75,25 +126,47 @@ def solve_flow(
         return_trajectory: Return the points at every step, (num_steps + 1, ..., D) from x0 to x(1), instead of
             x(1) alone (fixed-step solvers only).
     """
+    check_solver(method, isinstance(manifold, geoopt.Euclidean), manifold.name)
     if method == "dopri5":
-        if not isinstance(manifold, geoopt.Euclidean):
-            raise ValueError(
-                "The 'dopri5' solver integrates in Euclidean space only; use one of "
-                f"{FIXED_STEP_SOLVERS} on {manifold.name}."
-            )
-        from torchdyn.numerics import odeint
+        return _solve_dopri5(field, x0, atol, rtol, return_trajectory)
+    grid = time_grid(method, num_steps)
+    return _solve_fixed_step(lambda i, x: field(grid[i], x), x0, manifold, method, num_steps, return_trajectory)
 
-        t_span = torch.tensor([0.0, 1.0], device=x0.device, dtype=x0.dtype)
-        if return_trajectory:
-            raise ValueError("`return_trajectory` needs a fixed-step solver: the steps of 'dopri5' are adaptive.")
-        _, trajectory = odeint(field, x0, t_span, solver="dopri5", atol=atol, rtol=rtol)
-        return trajectory[-1]
-    if method not in FIXED_STEP_SOLVERS:
-        raise ValueError(f"Unknown ODE solver '{method}'. Expected one of {ODE_SOLVERS}.")
-    if num_steps < 1:
-        raise ValueError(f"A fixed-step solver needs at least one step. Got num_steps={num_steps}.")
-    h = 1.0 / num_steps
-    trajectory = [x0]
-    for k in range(num_steps):
-        trajectory.append(_fixed_step(manifold, field, trajectory[-1], k * h, h, method))
-    return torch.stack(trajectory) if return_trajectory else trajectory[-1]
+
+def sample_flow(
+    prepare_field: Callable[[tuple[float, ...]], GridVectorField],
+    x0: torch.Tensor,
+    manifold: geoopt.Manifold,
+    method: str,
+    num_steps: int,
+    atol: float,
+    rtol: float,
+    return_trajectory: bool = False,
+) -> torch.Tensor:
+    """Samples x(1) (or the trajectory, as in `solve_flow`) of a learned field from base samples x0 (N, ..., D).
+
+    prepare_field: the field prepared for a time grid: called once, with the solver's `time_grid` (empty for
+        dopri5). On R^n Euler's method runs the field's fused `euler_solve`: x + h v needs no tangent projection and
+        no exponential map. Every other path projects the field's output onto the tangent space, and the result
+        onto the manifold.
+    """
+    euclidean = isinstance(manifold, geoopt.Euclidean)
+    check_solver(method, euclidean, manifold.name)
+    if method == "dopri5":
+        field = prepare_field(())
+        chunk = _solve_dopri5(
+            lambda t, x: manifold.proju(x, field(x.flatten(1), float(t)).view_as(x)), x0, atol, rtol, return_trajectory
+        )
+        return manifold.projx(chunk)
+    field = prepare_field(time_grid(method, num_steps))
+    if method == "euler" and euclidean and not return_trajectory:
+        return field.euler_solve(x0.flatten(1)).view_as(x0)
+    chunk = _solve_fixed_step(
+        lambda i, x: manifold.proju(x, field.at_grid(x.flatten(1), i).view_as(x)),
+        x0,
+        manifold,
+        method,
+        num_steps,
+        return_trajectory,
+    )
+    return manifold.projx(chunk)
