@@ -1,26 +1,87 @@
-"""Metrics of trajectories: DTW distance, jerkiness and the fraction of actions on the manifold."""
+"""Metrics of trajectories: DTW distance, jerkiness and the fraction of actions on the manifold.
+
+The manifolds are the LASA variants: "euclidean" (R^2), "sphere" (S^2), "orientation" (unit quaternions
+(w, x, y, z) of S^3, where q and -q are the same orientation) and "pose" ([x, y, z, qw, qx, qy, qz, gripper] on
+R^3 x S^3 x R). On the last two every distance is taken per factor and combined as the root of the sum of
+squares, with the quaternion factor's distance sign-invariant (see `pointwise_distance`).
+"""
 
 import numpy as np
 from dtaidistance import dtw_ndim
 
+from lerobot_rfmp.quaternions import continuous_hemisphere, quaternion_distance
 
-def dtw_distance(a: np.ndarray, b: np.ndarray) -> float:
+MANIFOLDS = ("euclidean", "sphere", "orientation", "pose")
+
+# The factors of the product variants, (kind, slice of the last dimension): "euclidean" factors are min-max
+# normalized like R^2, "quaternion" factors are unit quaternions compared up to sign.
+_PRODUCT_FACTORS = {
+    "orientation": (("quaternion", slice(0, 4)),),
+    "pose": (("euclidean", slice(0, 3)), ("quaternion", slice(3, 7)), ("euclidean", slice(7, 8))),
+}
+
+
+def dtw_distance(a: np.ndarray, b: np.ndarray, manifold: str = "euclidean") -> float:
     """Dynamic time warping distance between the trajectories a (n, D) and b (m, D).
 
     The square root of the sum, over the pairs of points matched by the optimal warping path, of their squared
-    Euclidean distance (the convention of `dtaidistance`). It is not divided by the length of the path, so it grows
-    with the number of points: compare trajectories sampled alike.
+    distance (the convention of `dtaidistance`): the Euclidean distance on "euclidean" and "sphere" (chordal on
+    S^2), the `pointwise_distance` of the factors on "orientation" and "pose". It is not divided by the length of
+    the path, so it grows with the number of points: compare trajectories sampled alike.
     """
+    _check_manifold(manifold)
+    if manifold in _PRODUCT_FACTORS:
+        a, b = _as_points(a, "a"), _as_points(b, "b")
+        return float(np.sqrt(_warped_cost(_squared_distances(a[:, None], b[None], manifold))))
     # The C implementation is far faster than the pure Python default; it needs writable float64 copies.
     a, b = np.array(a, dtype=np.float64, order="C"), np.array(b, dtype=np.float64, order="C")
     return float(dtw_ndim.distance(a, b, use_c=True))
 
 
+def _warped_cost(cost: np.ndarray) -> float:
+    """The least sum of `cost` (n, m) along a warping path from (0, 0) to (n - 1, m - 1) with steps (1, 0), (0, 1)
+    and (1, 1): the recursion of `dtaidistance`, one anti-diagonal i + j = const at a time."""
+    n, m = cost.shape
+    total = np.full((n + 1, m + 1), np.inf)
+    total[0, 0] = 0.0
+    for diagonal in range(2, n + m + 1):
+        i = np.arange(max(1, diagonal - m), min(n, diagonal - 1) + 1)
+        j = diagonal - i
+        best = np.minimum(np.minimum(total[i - 1, j - 1], total[i - 1, j]), total[i, j - 1])
+        total[i, j] = cost[i - 1, j - 1] + best
+    return float(total[n, m])
+
+
+def _squared_distances(a: np.ndarray, b: np.ndarray, manifold: str) -> np.ndarray:
+    """The squared `pointwise_distance` of a product variant, broadcast over the leading dimensions."""
+    squared = 0.0
+    for kind, part in _PRODUCT_FACTORS[manifold]:
+        if kind == "quaternion":
+            squared = squared + quaternion_distance(a[..., part], b[..., part]) ** 2
+        else:
+            squared = squared + np.sum((a[..., part] - b[..., part]) ** 2, axis=-1)
+    return squared
+
+
+def pointwise_distance(a: np.ndarray, b: np.ndarray, manifold: str) -> np.ndarray:
+    """The distance between points a and b (..., D) in the coordinates of `normalized_coordinates`, broadcast: the
+    local distance of DTWD and of the LASA environment's reward.
+
+    On "euclidean" and "sphere" the Euclidean distance ||a - b|| (chordal on S^2). On "orientation" and "pose" the
+    root of the sum of the squared distances of the factors: Euclidean for the position and the gripper, and for the
+    quaternion the geodesic distance on S^3 to the nearer of q and -q, arccos |<q_a, q_b>| in [0, pi / 2] (half the
+    rotation angle; `lerobot_rfmp.quaternions.quaternion_distance`), so q and -q are at distance 0.
+    """
+    _check_manifold(manifold)
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if manifold in _PRODUCT_FACTORS:
+        return np.sqrt(_squared_distances(a, b, manifold))
+    return np.linalg.norm(a - b, axis=-1)
+
+
 # Per-rollout metrics, the same code for every policy. A rollout is the (N, D) sequence of positions visited in the
 # environment (the start included), sampled every `dt` seconds; `actions` are the (N - 1, D) raw policy outputs
 # (before the environment normalizes them onto S^2).
-
-MANIFOLDS = ("euclidean", "sphere")
 
 
 def _check_manifold(manifold: str) -> None:
@@ -42,19 +103,40 @@ def normalized_coordinates(
 
     On R^2 ("euclidean"): n(x) = 2 (x - low) / (high - low) - 1 per axis, where `low` and `high` are the per-axis
     minimum and maximum over all points of all demonstrations of the shape (the min-max normalization to [-1, 1]
-    of the policies and of the environment's reward). On S^2 ("sphere"): n(x) = x, the unit vectors themselves
-    (`low` and `high` are ignored).
+    of the policies and of the environment's reward). On S^2 ("sphere") and on "orientation": n(x) = x, the unit
+    vectors themselves (`low` and `high` are ignored). On "pose": the position and the gripper as on R^2, the
+    quaternion unchanged (the entries of `low` and `high` at the quaternion are ignored).
 
     points: (..., D). Returns float64 (..., D).
     """
     _check_manifold(manifold)
     points = np.asarray(points, dtype=np.float64)
-    if manifold == "sphere":
+    if manifold in ("sphere", "orientation"):
         return points
     if low is None or high is None:
-        raise ValueError("On 'euclidean' the normalization needs the demonstrations' `low` and `high`.")
+        raise ValueError(f"On {manifold!r} the normalization needs the demonstrations' `low` and `high`.")
     low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    if manifold == "pose":
+        normalized = points.copy()
+        for kind, part in _PRODUCT_FACTORS[manifold]:
+            if kind == "euclidean":
+                normalized[..., part] = 2.0 * (points[..., part] - low[part]) / (high[part] - low[part]) - 1.0
+        return normalized
     return 2.0 * (points - low) / (high - low) - 1.0
+
+
+def continuous_quaternions(points: np.ndarray, manifold: str) -> np.ndarray:
+    """The sequence of points (N, D) with the hemisphere of each quaternion factor made continuous along it
+    (`lerobot_rfmp.quaternions.continuous_hemisphere`): the same orientations, without the jumps from q to -q that
+    would count as jerk. The points themselves on "euclidean" and "sphere"."""
+    points = np.asarray(points, dtype=np.float64)
+    if manifold not in _PRODUCT_FACTORS:
+        return points
+    continuous = points.copy()
+    for kind, part in _PRODUCT_FACTORS[manifold]:
+        if kind == "quaternion":
+            continuous[..., part] = continuous_hemisphere(points[..., part])
+    return continuous
 
 
 def demonstration_bounds(demonstrations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -70,8 +152,10 @@ def dtw_to_demonstration(rollout: np.ndarray, demonstrations: np.ndarray, demo_i
     (i, j) of the optimal warping path, of ||n(r_i) - n(d_j)||^2 (DTW with squared Euclidean local cost, by
     `dtaidistance`). The coordinates n are those of `normalized_coordinates`, with `low`/`high` taken over all
     `demonstrations`; on S^2 the local distance between unit vectors is therefore the chordal one,
-    ||x - y|| = 2 sin(theta / 2) for the geodesic angle theta (within 1% of theta below 0.35 rad). The value is not
-    divided by the path length: compare rollouts of the same number of steps.
+    ||x - y|| = 2 sin(theta / 2) for the geodesic angle theta (within 1% of theta below 0.35 rad). On "orientation"
+    and "pose" the local distance is `pointwise_distance` instead of ||n(r_i) - n(d_j)||: per factor, the quaternion
+    one geodesic and sign-invariant. The value is not divided by the path length: compare rollouts of the same
+    number of steps.
 
     rollout: (N, D) visited positions, the start included; demonstrations: (n_demos, T, D); demo_index: the
     demonstration whose start the rollout began from (`info["demo_index"]` of the LASA environment's reset).
@@ -87,6 +171,7 @@ def dtw_to_demonstration(rollout: np.ndarray, demonstrations: np.ndarray, demo_i
     return dtw_distance(
         normalized_coordinates(rollout, manifold, low, high),
         normalized_coordinates(demonstrations[demo_index], manifold, low, high),
+        manifold,
     )
 
 
@@ -140,9 +225,10 @@ def log_dimensionless_jerk(positions: np.ndarray, dt: float = 1.0) -> float:
 def fraction_on_manifold(actions: np.ndarray, manifold: str, atol: float = 1e-3) -> float:
     """The fraction of actions that lie on the manifold.
 
-    On R^2 every finite action is on the manifold; on S^2 an action a is on it when | ||a|| - 1 | <= atol (the
-    default 1e-3 is RFMPConfig.manifold_atol). Non-finite actions are never on it. Compute it on the raw policy
-    outputs, before the LASA environment normalizes them onto S^2.
+    On R^2 every finite action is on the manifold; on S^2 and on "orientation" an action a is on it when
+    | ||a|| - 1 | <= atol (the default 1e-3 is RFMPConfig.manifold_atol); on "pose" when its quaternion factor is
+    (the position and the gripper are Euclidean factors). Non-finite actions are never on it. Compute it on the raw
+    policy outputs, before the LASA environment normalizes them.
 
     actions: (N, D) with N >= 1.
     """
@@ -151,9 +237,12 @@ def fraction_on_manifold(actions: np.ndarray, manifold: str, atol: float = 1e-3)
     finite = np.all(np.isfinite(actions), axis=-1)
     if manifold == "euclidean":
         return float(np.mean(finite))
+    unit_parts = [part for kind, part in _PRODUCT_FACTORS.get(manifold, ()) if kind == "quaternion"] or [slice(None)]
+    on_manifold = finite
     with np.errstate(invalid="ignore"):
-        on_sphere = np.abs(np.linalg.norm(actions, axis=-1) - 1.0) <= atol
-    return float(np.mean(finite & on_sphere))
+        for part in unit_parts:
+            on_manifold = on_manifold & (np.abs(np.linalg.norm(actions[..., part], axis=-1) - 1.0) <= atol)
+    return float(np.mean(on_manifold))
 
 
 def rollout_metrics(
@@ -169,11 +258,12 @@ def rollout_metrics(
     rollout: (N, D) visited positions (start included); actions: (N - 1, D) raw policy outputs; demonstrations:
     (n_demos, T, D) of the shape, in the environment's units (mm on R^2, unit vectors on S^2); demo_index: the
     demonstration the rollout started from; dt: the sampling period (1 / fps). The jerk metrics use the
-    coordinates of `normalized_coordinates`, like DTWD.
+    coordinates of `normalized_coordinates`, like DTWD: on "orientation" and "pose" that is the Euclidean embedding
+    (the quaternion as a vector of R^4, after `continuous_quaternions`), not the manifold's own derivatives.
     """
     rollout = _as_points(rollout, "rollout", min_length=4)
     low, high = demonstration_bounds(demonstrations)
-    normalized = normalized_coordinates(rollout, manifold, low, high)
+    normalized = normalized_coordinates(continuous_quaternions(rollout, manifold), manifold, low, high)
     return {
         "dtwd": dtw_to_demonstration(rollout, demonstrations, demo_index, manifold),
         "ldlj": log_dimensionless_jerk(normalized, dt),

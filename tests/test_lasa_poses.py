@@ -1,0 +1,176 @@
+"""LASA orientations on S^3 and poses on R^3 x S^3 x R: the construction, the metrics, the converter, the env."""
+
+import numpy as np
+import pytest
+
+from lerobot_rfmp.geometry.manifolds import factor_slices
+from lerobot_rfmp.lasa import ALL_MANIFOLDS, AVAILABLE_SHAPES, MANIFOLD_SPECS, POSE_SPEC, load_demonstrations
+from lerobot_rfmp.lasa.data import parse_task_description, task_description
+from lerobot_rfmp.lasa.poses import ORIENTATION_RADIUS, Q_GOAL, planar_view
+from lerobot_rfmp.metrics import (
+    demonstration_bounds,
+    dtw_distance,
+    dtw_to_demonstration,
+    fraction_on_manifold,
+    normalized_coordinates,
+    pointwise_distance,
+    rollout_metrics,
+)
+from lerobot_rfmp.quaternions import (
+    continuous_hemisphere,
+    quaternion_distance,
+    quaternion_exp,
+    quaternion_log,
+    quaternion_multiply,
+)
+
+POSE_VARIANTS = ("orientation", "pose")
+
+
+def quaternion_part(points: np.ndarray, manifold: str) -> np.ndarray:
+    return points[..., :4] if manifold == "orientation" else points[..., 3:7]
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Quaternions.
+
+
+def test_quaternion_product_exp_and_log():
+    i, j, k = np.eye(4)[1:]
+    np.testing.assert_array_equal(quaternion_multiply(i, j), k)
+    np.testing.assert_array_equal(quaternion_multiply(j, i), -k)
+    np.testing.assert_array_equal(quaternion_exp(np.zeros(3)), [1.0, 0.0, 0.0, 0.0])
+    v = np.array([[0.3, -0.5, 0.2], [0.0, 0.0, 1.4]])
+    np.testing.assert_allclose(quaternion_log(quaternion_exp(v)), v, atol=1e-15)
+    np.testing.assert_allclose(quaternion_log(-quaternion_exp(v)), v, atol=1e-15)  # sign-invariant
+    np.testing.assert_allclose(quaternion_distance(quaternion_exp(v), [1.0, 0, 0, 0]), [np.linalg.norm(v[0]), 1.4])
+
+
+def test_quaternion_distance_is_sign_invariant_and_exact_at_zero():
+    q = quaternion_exp(np.random.default_rng(0).normal(size=(50, 3)))
+    assert np.all(quaternion_distance(q, q) == 0) and np.all(quaternion_distance(q, -q) == 0)
+    p = quaternion_exp(np.random.default_rng(1).normal(size=(50, 3)))
+    expected = np.arccos(np.clip(np.abs(np.sum(p * q, axis=-1)), 0, 1))
+    np.testing.assert_allclose(quaternion_distance(p, q), expected, atol=1e-7)
+    np.testing.assert_allclose(quaternion_distance(p, -q), expected, atol=1e-7)
+    assert quaternion_distance(p, q).max() <= np.pi / 2
+
+
+def test_continuous_hemisphere_flips_only_where_the_dot_product_is_negative():
+    q = quaternion_exp(np.linspace(0, 1, 20)[:, None] * np.array([0.0, 0.0, 1.0]))
+    signs = np.where(np.arange(20) % 3 == 0, -1.0, 1.0)[:, None]
+    fixed = continuous_hemisphere(q * signs)
+    assert np.all(np.sum(fixed[1:] * fixed[:-1], axis=-1) > 0)
+    np.testing.assert_array_equal(fixed, -q)  # the first sample keeps its sign (-1)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The construction.
+
+
+@pytest.mark.parametrize("shape", ["Sshape", "GShape", "Multi_L"])
+@pytest.mark.parametrize("manifold", POSE_VARIANTS)
+def test_unit_quaternions_continuous_hemisphere_shared_goal(shape, manifold):
+    demos = load_demonstrations(shape, manifold)
+    assert demos.positions.dtype == np.float64 and demos.dim == (4 if manifold == "orientation" else 8)
+    assert demos.positions.shape[:2] == (14 if shape == "Multi_L" else 7, 200)
+    q = quaternion_part(demos.positions, manifold)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, rtol=0, atol=1e-6)
+    assert np.all(np.sum(q[:, 1:] * q[:, :-1], axis=-1) > 0)
+    np.testing.assert_array_equal(demos.positions[:, -1], np.broadcast_to(demos.goal, demos.positions[:, -1].shape))
+    np.testing.assert_array_equal(quaternion_part(demos.goal, manifold), Q_GOAL)
+    # The geodesic distance to the goal stays at most ORIENTATION_RADIUS (and reaches it), far from pi / 2.
+    distances = quaternion_distance(q, Q_GOAL)
+    assert distances.max() == pytest.approx(ORIENTATION_RADIUS)
+    assert np.all(np.sum(q * Q_GOAL, axis=-1) > np.cos(ORIENTATION_RADIUS) - 1e-12)
+    assert not demos.positions.flags.writeable and not demos.goal.flags.writeable
+
+
+def test_pose_position_descends_and_gripper_closes_near_the_goal():
+    demos = load_demonstrations("Sshape", "pose")
+    planar = load_demonstrations("Sshape", "euclidean").positions
+    position, gripper = demos.positions[..., :3], demos.positions[..., 7]
+    np.testing.assert_array_equal(position[..., :2], planar)
+    assert np.all(np.diff(position[..., 2], axis=1) <= 0) and np.all(position[:, -1] == 0)
+    np.testing.assert_array_equal(demos.goal, [0, 0, 0, 0, 1, 0, 0, 0])
+    assert np.all((gripper >= 0) & (gripper <= 1))
+    assert np.all(gripper[:, :100] == 1) and np.all(gripper[:, -1] == 0)
+    assert np.all(np.diff(gripper, axis=1) <= 0)  # it only closes
+    closing = np.argmax(gripper < 1, axis=1)
+    assert np.all(closing > 150)  # the last part of the path, here the last 25 % of the steps at most
+    # The orientation variant is the pose's quaternion.
+    np.testing.assert_array_equal(load_demonstrations("Sshape", "orientation").positions, demos.positions[..., 3:7])
+
+
+def test_planar_view_recovers_the_shape():
+    pose = load_demonstrations("Sshape", "pose").positions
+    view = planar_view(load_demonstrations("Sshape", "orientation").positions, "orientation")
+    scale = ORIENTATION_RADIUS / np.linalg.norm(pose[..., :3], axis=-1).max()
+    np.testing.assert_allclose(view, scale * pose[..., :2], atol=1e-12)
+    np.testing.assert_array_equal(planar_view(pose, "pose"), pose[..., :2])
+
+
+def test_specs_tasks_and_unknown_names():
+    assert MANIFOLD_SPECS == {"euclidean": "euclidean", "sphere": "sphere", "orientation": "sphere", "pose": POSE_SPEC}
+    assert [name for name, _ in factor_slices(POSE_SPEC, 8)] == ["euclidean", "sphere", "euclidean"]
+    assert load_demonstrations("Sshape", "pose").spec == POSE_SPEC
+    tasks = {task_description("Sshape", manifold) for manifold in ALL_MANIFOLDS}
+    assert len(tasks) == 4
+    for manifold in ALL_MANIFOLDS:
+        assert parse_task_description(task_description("WShape", manifold)) == ("WShape", manifold)
+    assert "Multi_L" in AVAILABLE_SHAPES
+    with pytest.raises(ValueError, match="Unknown LASA manifold 'quaternion'"):
+        load_demonstrations("Sshape", "quaternion")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Metrics.
+
+
+@pytest.mark.parametrize("manifold", POSE_VARIANTS)
+def test_dtwd_of_a_demonstration_to_itself_is_zero_even_with_flipped_quaternions(manifold):
+    demos = load_demonstrations("Sshape", manifold)
+    assert dtw_to_demonstration(demos.positions[3], demos.positions, 3, manifold) == 0.0
+    assert dtw_to_demonstration(demos.positions[3], demos.positions, 2, manifold) > 0.0
+    flipped = demos.positions[3].copy()
+    quaternion_part(flipped, manifold)[::3] *= -1
+    assert dtw_to_demonstration(flipped, demos.positions, 3, manifold) == 0.0
+    assert np.all(pointwise_distance(flipped, demos.positions[3], manifold) == 0)
+    # The jerk is measured on the continuous hemisphere: the flips add none.
+    dt = 1.0 / demos.fps
+    assert rollout_metrics(flipped, flipped[1:], demos.positions, 3, manifold, dt) == rollout_metrics(
+        demos.positions[3], demos.positions[3, 1:], demos.positions, 3, manifold, dt
+    )
+
+
+def test_pose_distance_is_the_root_of_the_sum_of_squares_of_the_factors():
+    a = np.array([1.0, 2.0, 3.0, *quaternion_exp(np.array([0.2, 0.0, 0.0])), 0.5])
+    b = np.array([1.0, 5.0, 7.0, *(-quaternion_exp(np.array([0.0, 0.1, 0.0]))), 0.0])
+    angle = quaternion_distance(a[3:7], b[3:7])
+    assert angle == pytest.approx(np.arccos(np.cos(0.2) * np.cos(0.1)))
+    assert pointwise_distance(a, b, "pose") == pytest.approx(np.sqrt(25.0 + angle**2 + 0.25))
+    assert pointwise_distance(a[3:7], b[3:7], "orientation") == pytest.approx(angle)
+
+
+def test_product_dtw_matches_dtaidistance_where_the_distances_agree():
+    # With every quaternion equal, the pose distance is the Euclidean one of the other factors.
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(30, 8)), rng.normal(size=(23, 8))
+    a[:, 3:7] = b[:, 3:7] = Q_GOAL
+    assert dtw_distance(a, b, "pose") == pytest.approx(dtw_distance(np.delete(a, range(3, 7), 1), b[:, [0, 1, 2, 7]]))
+
+
+def test_pose_normalization_and_fraction_on_manifold():
+    demos = load_demonstrations("Sshape", "pose")
+    low, high = demonstration_bounds(demos.positions)
+    normalized = normalized_coordinates(demos.positions, "pose", low, high)
+    np.testing.assert_array_equal(normalized[..., 3:7], demos.positions[..., 3:7])
+    assert normalized[..., [0, 1, 2, 7]].min() == -1 and normalized[..., [0, 1, 2, 7]].max() == 1
+    actions = np.tile(demos.goal, (4, 1))
+    actions[1, 0] = 1e6  # a position far away is still on R^3
+    actions[2, 3:7] *= 1.01  # off S^3
+    actions[3, 7] = np.nan
+    assert fraction_on_manifold(actions, "pose") == 0.5
+    assert fraction_on_manifold(actions[:, 3:7], "orientation") == 0.75
+    with pytest.raises(ValueError, match="manifold"):
+        fraction_on_manifold(actions, "quaternion")
