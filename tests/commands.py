@@ -10,10 +10,21 @@ ENV["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{ENV.get('PATH', '')}"
 BIN = Path(sys.executable).parent
 
 
-def run(*command: str | Path, cwd: Path | None = None, timeout: float = 600, fails: bool = False) -> str:
-    """Run `command` and return its stdout and stderr; assert that it succeeds (or, with `fails`, that it fails)."""
+def run(
+    *command: str | Path,
+    cwd: Path | None = None,
+    timeout: float = 600,
+    fails: bool = False,
+    env: dict[str, str] | None = None,
+) -> str:
+    """Run `command` and return its stdout and stderr; assert that it succeeds (or, with `fails`, that it fails).
+
+    `env` replaces the environment `ENV` (for a test that controls the Hub's variables itself).
+    """
     command = [str(part) for part in command]
-    result = subprocess.run(command, env=ENV, cwd=cwd, capture_output=True, text=True, timeout=timeout, check=False)
+    result = subprocess.run(
+        command, env=ENV if env is None else env, cwd=cwd, capture_output=True, text=True, timeout=timeout, check=False
+    )
     succeeded = result.returncode == 0
     assert succeeded != fails, (
         f"{' '.join(command)} {'succeeded' if succeeded else 'failed'} (exit {result.returncode}):\n"

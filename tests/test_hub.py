@@ -8,14 +8,13 @@ The slow test runs `lerobot-train --policy.repo_id=...` (the end-of-training pus
 import copy
 import json
 import os
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import huggingface_hub
 import pytest
 import torch
+from commands import BIN, run
 from fake_hub import FakeHub
 from huggingface_hub import constants as hub_constants
 from huggingface_hub.repocard import RepoCard
@@ -27,7 +26,6 @@ from lerobot_rfmp.datasets import convert_lasa as convert_module
 from lerobot_rfmp.hub import checks
 from lerobot_rfmp.hub.eval_results import main as push_eval_results_main
 
-BIN = Path(sys.executable).parent
 POLICY_REPO = "alice/rfmp_lasa_sshape"
 SUBPROCESS_TIMEOUT_S = 300
 
@@ -150,11 +148,6 @@ def test_convert_lasa_pushes_the_dataset_with_its_card(fake_hub, tmp_path):
 # Policy push at the end of training, loading by repo id, lerobot-eval (subprocesses).
 
 
-def _run(command: list[str], env: dict[str, str]) -> None:
-    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S, check=False)
-    assert result.returncode == 0, f"{' '.join(command)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-6000:]}"
-
-
 def _subprocess_env(hf_home: Path, **extra: str) -> dict[str, str]:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "HF_HOME": str(hf_home), "WANDB_MODE": "disabled", **extra}
     for name in ("HF_TOKEN", "HUGGING_FACE_HUB_TOKEN", "HF_HUB_CACHE", "HF_ENDPOINT"):
@@ -198,8 +191,8 @@ def pushed_policy(tmp_path_factory, sshape_dataset) -> PushedPolicy:
         env = _subprocess_env(
             tmp_path / "hf_home", HF_ENDPOINT=server.url, HF_TOKEN="hf_dummy_token", HF_HUB_OFFLINE="0"
         )
-        _run(
-            _train_with_repo_id(
+        run(
+            *_train_with_repo_id(
                 dataset_root,
                 train_dir,
                 "--policy.references_per_sample=4",
@@ -209,7 +202,8 @@ def pushed_policy(tmp_path_factory, sshape_dataset) -> PushedPolicy:
                 "--log_freq=6",
                 "--seed=3",
             ),
-            env,
+            env=env,
+            timeout=SUBPROCESS_TIMEOUT_S,
         )
     return PushedPolicy(server, train_dir / "checkpoints" / "last" / "pretrained_model", tmp_path / "hf_home")
 
@@ -298,7 +292,7 @@ def test_lerobot_eval_by_repo_id_and_results_on_the_card(pushed_policy, tmp_path
         "--seed=0",
         f"--output_dir={eval_dir}",
     ]
-    _run(eval_command, _subprocess_env(hf_home, HF_HUB_OFFLINE="1"))
+    run(*eval_command, env=_subprocess_env(hf_home, HF_HUB_OFFLINE="1"), timeout=SUBPROCESS_TIMEOUT_S)
     eval_info = json.loads((eval_dir / "eval_info.json").read_text())
     assert eval_info["overall"]["n_episodes"] == 1
 
@@ -332,9 +326,8 @@ def test_training_with_a_repo_id_and_no_token_stops_before_training(sshape_datas
     dataset_root = sshape_dataset("euclidean", images=False)
     command = _train_with_repo_id(dataset_root, tmp_path / "train")
     env = _subprocess_env(tmp_path / "hf_home", HF_HUB_OFFLINE="1")
-    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S, check=False)
-    assert result.returncode != 0
-    assert "hf auth login" in result.stderr and "--policy.push_to_hub=false" in result.stderr
+    output = run(*command, env=env, timeout=SUBPROCESS_TIMEOUT_S, fails=True)
+    assert "hf auth login" in output and "--policy.push_to_hub=false" in output
     assert not (tmp_path / "train" / "checkpoints").exists()
 
 

@@ -3,13 +3,12 @@ diffusion policy, run end to end on tiny budgets (`--quick`), resumed, and the c
 experiment."""
 
 import json
-import os
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from commands import run
 
 from lerobot_rfmp.experiments.definitions import (
     QUICK_EXPERIMENTS,
@@ -24,8 +23,6 @@ from lerobot_rfmp.experiments.reproduction import choose_experiments
 from lerobot_rfmp.experiments.summary import summarize
 
 SCRIPT = Path(__file__).parent.parent / "scripts" / "reproduce_paper.py"
-ENV = os.environ | {"HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-ENV["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{ENV.get('PATH', '')}"
 
 
 # One experiment, to keep the suite short: S on R^2, which also runs dopri5 and draws Fig. 1. The sphere, the short
@@ -37,9 +34,7 @@ QUICK_TEST_EXPERIMENTS = ("sshape_euclidean_ta8",)
 def reproduce(output_dir: Path) -> str:
     command = [sys.executable, str(SCRIPT), "--output-dir", str(output_dir), "--quick", "--experiments"]
     command += QUICK_TEST_EXPERIMENTS
-    result = subprocess.run(command, env=ENV, capture_output=True, text=True, timeout=1200, check=False)
-    assert result.returncode == 0, f"{result.stdout[-4000:]}\n{result.stderr[-6000:]}"
-    return result.stdout
+    return run(*command, timeout=1200)
 
 
 def test_short_horizons_keep_the_diffusion_unet_valid(tmp_path):
