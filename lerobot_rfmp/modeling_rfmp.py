@@ -43,6 +43,9 @@ STRUCTURAL_SETTINGS = (
     "euclidean_base_sigma",
     "sphere_base_sigma",
 )
+# Added to the training generator's seed per process rank (the 64-bit golden ratio): two processes (up to 1024 ranks
+# apart) would share a seed only at updates more than 10^15 apart, so none draws what another one draws.
+_RANK_SEED_STRIDE = 0x9E3779B97F4A7C15
 # True while `RFMPPolicy.from_pretrained` builds a policy: its weights then come from the checkpoint, so the
 # training-time `pretrained_backbone_weights` file is not read (it need not exist where the checkpoint is loaded).
 _LOADING_CHECKPOINT = contextvars.ContextVar("rfmp_loading_checkpoint", default=False)
@@ -71,8 +74,8 @@ class RFMPPolicy(PreTrainedPolicy):
         self.ema_model.config = config  # one config, so that changes of the sampling settings reach the sampler
         self._built_with = {name: copy.deepcopy(getattr(config, name)) for name in STRUCTURAL_SETTINGS}
         self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
-        # Training draws come from a generator seeded by (training_seed, update count), not from the global RNG:
-        # a resumed run then draws exactly what the uninterrupted one would have.
+        # Training draws come from a generator seeded by (training_seed, update count, process rank), not from the
+        # global RNG: a resumed run then draws exactly what the uninterrupted one would have (`_training_generator`).
         self.register_buffer("training_seed", torch.randint(0, 2**62, (), dtype=torch.long))
         self.reset()
 
@@ -126,12 +129,19 @@ class RFMPPolicy(PreTrainedPolicy):
             self._check_on_manifold(key, batch[key])
         for key in self.config.image_features:
             self._check_image(key, batch[key], leading_dims=2)
-        device = batch[ACTION].device
-        generator = torch.Generator(device=device).manual_seed(
-            (self.training_seed.item() + 1_000_003 * self.ema_updates.item()) % 2**63
-        )
-        loss = self.model.compute_loss(batch, generator=generator)
+        loss = self.model.compute_loss(batch, generator=self._training_generator(batch[ACTION].device))
         return loss, {"flow_matching_loss": loss.item()}
+
+    def _training_generator(self, device: torch.device) -> torch.Generator:
+        """The generator of this update's draws, seeded by (training_seed, update count, process rank).
+
+        Under data parallelism (`accelerate launch`) every process holds the same `training_seed` and update count
+        (DDP copies rank 0's buffers), so the rank tells the processes' draws apart; a single process is rank 0.
+        """
+        distributed = torch.distributed.is_available() and torch.distributed.is_initialized()
+        rank = torch.distributed.get_rank() if distributed else 0
+        seed = self.training_seed.item() + 1_000_003 * self.ema_updates.item() + _RANK_SEED_STRIDE * rank
+        return torch.Generator(device=device).manual_seed(seed % 2**63)
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
