@@ -29,15 +29,9 @@ def test_hold_after_episode_end_repeats_the_last_frame_and_counts_the_frames_bef
 @pytest.mark.parametrize("hold_final_action", [True, False])
 def test_samples_of_a_small_window(hold_final_action):
     # 2 observations of context (4 frames at stride 2) behind 3 references, 2 frames apart; 2-step chunks.
+    window = {"context_window": 4, "observation_stride": 2, "references_per_sample": 3, "references_past_end": 0}
     config = make_config(
-        context_window=4,
-        observation_stride=2,
-        references_per_sample=3,
-        samples_per_reference=200,
-        horizon=2,
-        n_action_steps=1,
-        hold_final_action=hold_final_action,
-        references_past_end=0,
+        **window, samples_per_reference=200, horizon=2, n_action_steps=1, hold_final_action=hold_final_action
     )
     stride, num_context, num_refs, num_draws, horizon = 2, 2, 3, 200, 2
     num_obs, num_actions = len(config.observation_delta_indices), len(config.action_delta_indices)
