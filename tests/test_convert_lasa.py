@@ -8,6 +8,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_rfmp.datasets import convert_lasa as convert_module
 from lerobot_rfmp.datasets.convert_lasa import convert_lasa, main
+from lerobot_rfmp.datasets.feature_manifolds import feature_manifold
 from lerobot_rfmp.lasa import MANIFOLDS, load_demonstrations, render_observation_image
 
 
@@ -31,6 +32,7 @@ def test_dataset_contents(converted_sshape):
     assert dataset.fps == demos.fps
     assert dataset.meta.features["observation.state"]["names"] == (["x", "y"] if dim == 2 else ["x", "y", "z"])
     assert dataset.meta.features["observation.image"]["dtype"] == "image"
+    assert feature_manifold(dataset.meta, "observation.state") == feature_manifold(dataset.meta, "action") == manifold
     assert not list(root.parent.glob(".sshape*")), "the temporary directory is removed"
 
     columns = dataset.hf_dataset.with_format("numpy")

@@ -1,11 +1,18 @@
 """LASA orientations on S^3 and poses on R^3 x S^3 x R: the construction, the metrics, the converter, the env."""
 
+import json
+
 import numpy as np
 import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
 
+from lerobot_rfmp.datasets.convert_lasa import convert_lasa, dataset_features, main
+from lerobot_rfmp.datasets.feature_manifolds import feature_manifold, with_manifold
 from lerobot_rfmp.geometry.manifolds import factor_slices
 from lerobot_rfmp.lasa import ALL_MANIFOLDS, AVAILABLE_SHAPES, MANIFOLD_SPECS, POSE_SPEC, load_demonstrations
 from lerobot_rfmp.lasa.data import parse_task_description, task_description
+from lerobot_rfmp.lasa.dataset_card import lasa_dataset_card_kwargs
 from lerobot_rfmp.lasa.poses import ORIENTATION_RADIUS, Q_GOAL, planar_view
 from lerobot_rfmp.metrics import (
     demonstration_bounds,
@@ -174,3 +181,83 @@ def test_pose_normalization_and_fraction_on_manifold():
     assert fraction_on_manifold(actions[:, 3:7], "orientation") == 0.75
     with pytest.raises(ValueError, match="manifold"):
         fraction_on_manifold(actions, "quaternion")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The converter and the feature manifolds.
+
+
+@pytest.fixture(scope="module", params=POSE_VARIANTS)
+def converted_pose_sshape(request, tmp_path_factory):
+    """(manifold, root) of the Sshape converted on "orientation" and "pose", with an environment state."""
+    root = tmp_path_factory.mktemp("lasa_poses") / f"sshape_{request.param}"
+    return request.param, convert_lasa("Sshape", request.param, root, environment_state=True)
+
+
+def test_converted_pose_dataset_round_trip(converted_pose_sshape):
+    manifold, root = converted_pose_sshape
+    dataset = LeRobotDataset(f"local/lasa_sshape_{manifold}", root=root)
+    demos = load_demonstrations("Sshape", manifold)
+    assert dataset.num_episodes == 7 and dataset.num_frames == 7 * 200 and dataset.fps == demos.fps
+    assert OBS_IMAGE not in dataset.features
+    names = (
+        ["qw", "qx", "qy", "qz"] if manifold == "orientation" else ["x", "y", "z", "qw", "qx", "qy", "qz", "gripper"]
+    )
+    for key in (OBS_STATE, ACTION, OBS_ENV_STATE):
+        assert dataset.meta.features[key]["names"] == names
+        assert feature_manifold(dataset.meta, key) == MANIFOLD_SPECS[manifold]
+    assert feature_manifold(LeRobotDatasetMetadata(f"local/lasa_sshape_{manifold}", root=root), ACTION) == (
+        "sphere" if manifold == "orientation" else "euclidean:3,sphere:4,euclidean:1"
+    )
+    info = json.loads((root / "meta" / "info.json").read_text())
+    assert info["features"][ACTION]["info"] == {"manifold": MANIFOLD_SPECS[manifold]}
+    columns = dataset.hf_dataset.with_format("numpy")
+    states = np.stack(columns[OBS_STATE]).reshape(7, 200, demos.dim)
+    actions = np.stack(columns[ACTION]).reshape(7, 200, demos.dim)
+    np.testing.assert_array_equal(states, demos.positions.astype(np.float32))
+    np.testing.assert_array_equal(actions[:, :-1], states[:, 1:])
+    q = quaternion_part(states.astype(np.float64), manifold)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-6)
+    assert np.all(np.sum(q[:, 1:] * q[:, :-1], axis=-1) > 0)
+    assert parse_task_description(dataset[0]["task"]) == ("Sshape", manifold)
+
+
+def test_pose_datasets_refuse_images(tmp_path, capsys):
+    with pytest.raises(ValueError, match="state-only"):
+        convert_lasa("Sshape", "pose", tmp_path / "out", images=True)
+    with pytest.raises(ValueError, match="state-only"):
+        dataset_features("orientation", images=True)
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "orientation" in capsys.readouterr().out
+
+
+def test_every_variant_declares_its_manifold():
+    for manifold in ALL_MANIFOLDS:
+        features = dataset_features(manifold, environment_state=True)
+        assert (OBS_IMAGE in features) == (manifold in ("euclidean", "sphere"))
+        for key in (OBS_STATE, ACTION, OBS_ENV_STATE):
+            assert feature_manifold(features, key) == MANIFOLD_SPECS[manifold]
+        assert feature_manifold(features, OBS_IMAGE) is None and feature_manifold(features, "missing") is None
+
+
+def test_feature_manifold_of_a_users_own_feature():
+    feature = {"dtype": "float32", "shape": (7,), "names": None, "info": {"video.codec": "kept"}}
+    declared = with_manifold(feature, "euclidean:3,sphere:4")
+    assert declared["info"] == {"video.codec": "kept", "manifold": "euclidean:3,sphere:4"}
+    assert "manifold" not in feature["info"]
+    assert feature_manifold({"action": declared}, "action") == "euclidean:3,sphere:4"
+    with pytest.raises(ValueError, match="total size"):
+        with_manifold(feature, "euclidean:3,sphere:3")
+    with pytest.raises(ValueError, match="declares an invalid manifold"):
+        feature_manifold({"action": {**feature, "info": {"manifold": "torus"}}}, "action")
+    with pytest.raises(TypeError, match="spec string"):
+        feature_manifold({"action": {**feature, "info": {"manifold": ["sphere"]}}}, "action")
+
+
+def test_dataset_card_of_a_pose_dataset():
+    text = lasa_dataset_card_kwargs("Sshape", "pose", 43, images=False)["dataset_description"]
+    assert POSE_SPEC in text and "(qw, qx" not in text and "--no-images" not in text and "state-only" in text
+    text = lasa_dataset_card_kwargs("Sshape", "orientation", 43, images=False)["dataset_description"]
+    assert "unit quaternions (qw, qx, qy, qz)" in text

@@ -2,15 +2,21 @@
 
 One episode per demonstration, one frame per step (200):
 
-- `observation.state`: the position at step k (float32; x, y in millimetres on R^2, a unit vector on S^2);
+- `observation.state`: the position at step k (float32; x, y in millimetres on R^2, a unit vector on S^2, a unit
+  quaternion (qw, qx, qy, qz) on "orientation", [x, y, z, qw, qx, qy, qz, gripper] on "pose"; see
+  `lerobot_rfmp.lasa.poses`);
 - `action`: the position at step k + 1, the last step repeating the last position;
-- `observation.image`: `render_observation_image` of the path up to step k (48x48 grayscale in three channels,
-  stored as PNG images, so no video codec is needed), left out with `--no-images`: LeRobot loads every observation
-  feature at every frame of the window a policy asks for, so a state-based policy trains several times faster on a
-  dataset without images;
+- `observation.image` (R^2 and S^2 only): `render_observation_image` of the path up to step k (48x48 grayscale in
+  three channels, stored as PNG images, so no video codec is needed), left out with `--no-images`: LeRobot loads
+  every observation feature at every frame of the window a policy asks for, so a state-based policy trains several
+  times faster on a dataset without images. The "orientation" and "pose" datasets are state-only (no pictures);
 - `observation.environment_state` (only with `--environment-state`): a copy of `observation.state`, for policies
   that need an environment state besides the robot state, such as LeRobot's diffusion policy without images;
 - `task`: e.g. "Draw the LASA Sshape on the sphere".
+
+Every state and action feature declares its policy manifold in `meta/info.json`, as
+`features[key]["info"]["manifold"]` ("euclidean", "sphere" or "euclidean:3,sphere:4,euclidean:1"; read it with
+`lerobot_rfmp.datasets.feature_manifolds.feature_manifold`).
 
 Usage: `lerobot-rfmp-convert-lasa --shape Sshape --manifold sphere --root data/lasa_sshape_sphere`, then train with
 `lerobot-train --dataset.repo_id=local/lasa_sshape_sphere --dataset.root=data/lasa_sshape_sphere ...`.
@@ -32,18 +38,22 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
 
+from lerobot_rfmp.datasets.feature_manifolds import with_manifold
 from lerobot_rfmp.hub.checks import MissingHubTokenError, check_repo_id, check_token
 from lerobot_rfmp.lasa import (
+    ALL_MANIFOLDS,
     AVAILABLE_SHAPES,
+    MANIFOLD_SPECS,
     MANIFOLDS,
     LasaDemonstrations,
     load_demonstrations,
     render_observation_image,
 )
 from lerobot_rfmp.lasa.dataset_card import lasa_dataset_card_kwargs
+from lerobot_rfmp.lasa.poses import AXIS_NAMES as POSE_AXIS_NAMES
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
 
-_AXIS_NAMES = {"euclidean": ["x", "y"], "sphere": ["x", "y", "z"]}
+_AXIS_NAMES = {"euclidean": ["x", "y"], "sphere": ["x", "y", "z"], **POSE_AXIS_NAMES}
 
 
 def default_repo_id(shape: str, manifold: str) -> str:
@@ -51,15 +61,33 @@ def default_repo_id(shape: str, manifold: str) -> str:
     return f"local/lasa_{shape.lower()}_{manifold}"
 
 
-def dataset_features(manifold: str, images: bool = True, environment_state: bool = False) -> dict[str, dict]:
-    """The LeRobot feature specification of a converted LASA dataset."""
+def default_images(manifold: str) -> bool:
+    """Whether a dataset of `manifold` has images unless told otherwise: on R^2 and S^2 only."""
+    return manifold in MANIFOLDS
+
+
+def _check_images(manifold: str, images: bool | None) -> bool:
+    """`images`, or the manifold's default where None. Raises ValueError for images of a state-only variant."""
+    if images is None:
+        return default_images(manifold)
+    if images and not default_images(manifold):
+        raise ValueError(
+            f"The LASA {manifold!r} datasets are state-only: there is no picture of an orientation or a pose path. "
+            "Convert them without images (the default for them)."
+        )
+    return images
+
+
+def dataset_features(manifold: str, images: bool | None = None, environment_state: bool = False) -> dict[str, dict]:
+    """The LeRobot feature specification of a converted LASA dataset; the state and action features declare their
+    manifold (`lerobot_rfmp.datasets.feature_manifolds`). `images=None` takes `default_images(manifold)`."""
+    images = _check_images(manifold, images)
     names = _AXIS_NAMES[manifold]
-    features = {
-        OBS_STATE: {"dtype": "float32", "shape": (len(names),), "names": names},
-        ACTION: {"dtype": "float32", "shape": (len(names),), "names": names},
-    }
+    vector = {"dtype": "float32", "shape": (len(names),), "names": names}
+    vector = with_manifold(vector, MANIFOLD_SPECS[manifold])
+    features = {OBS_STATE: vector, ACTION: vector}
     if environment_state:
-        features[OBS_ENV_STATE] = {"dtype": "float32", "shape": (len(names),), "names": names}
+        features[OBS_ENV_STATE] = vector
     if images:
         features[OBS_IMAGE] = {
             "dtype": "image",
@@ -113,21 +141,23 @@ def convert_lasa(
     manifold: str,
     root: str | Path,
     repo_id: str | None = None,
-    images: bool = True,
+    images: bool | None = None,
     environment_state: bool = False,
 ) -> Path:
-    """Write the LeRobotDataset of `shape` on `manifold` to `root` and return `root`.
+    """Write the LeRobotDataset of `shape` on `manifold` (one of `ALL_MANIFOLDS`) to `root` and return `root`.
 
-    `images=False` leaves out `observation.image`; `environment_state=True` adds `observation.environment_state`.
+    `images=False` leaves out `observation.image`, None (the default) keeps it on R^2 and S^2 and leaves it out on
+    "orientation" and "pose", which have no images; `environment_state=True` adds `observation.environment_state`.
 
     The dataset is written to a temporary directory next to `root` and renamed at the end, so a failure leaves
     nothing behind.
 
     Raises:
-        ValueError: if the shape or the manifold is unknown.
+        ValueError: if the shape or the manifold is unknown, or `images=True` on "orientation" or "pose".
         DatasetRootError: if `root` exists and is not an empty directory, or cannot be created or written.
     """
     demos = load_demonstrations(shape, manifold)
+    images = _check_images(manifold, images)
     root = _prepare_root(Path(root))
     staging_parent = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
     try:
@@ -181,7 +211,12 @@ def main(argv: list[str] | None = None) -> None:
         epilog=f"Shapes: {', '.join(AVAILABLE_SHAPES)}.",
     )
     parser.add_argument("--shape", required=True, choices=AVAILABLE_SHAPES, metavar="NAME", help="LASA shape")
-    parser.add_argument("--manifold", required=True, choices=MANIFOLDS, help="positions on the plane or the sphere")
+    parser.add_argument(
+        "--manifold",
+        required=True,
+        choices=ALL_MANIFOLDS,
+        help="positions on the plane or the sphere, orientations on S^3 or poses on R^3 x S^3 x R (state-only)",
+    )
     parser.add_argument("--root", required=True, type=Path, help="new (or empty) directory for the dataset")
     parser.add_argument(
         "--repo-id", help="dataset id, USER/NAME to push (default label: local/lasa_<shape>_<manifold>, not pushed)"
@@ -190,7 +225,9 @@ def main(argv: list[str] | None = None) -> None:
         "--no-images",
         dest="images",
         action="store_false",
-        help="leave out observation.image (state-based policies train faster without it)",
+        default=None,
+        help="leave out observation.image (state-based policies train faster without it); orientation and pose "
+        "datasets never have images",
     )
     parser.add_argument(
         "--environment-state",
@@ -215,6 +252,7 @@ def main(argv: list[str] | None = None) -> None:
             parser.error(str(error))
     datasets.disable_progress_bars()  # one bar per episode from LeRobot's PNG embedding, noise on a terminal
     start = time.perf_counter()
+    args.images = _check_images(args.manifold, args.images)
     try:
         root = convert_lasa(args.shape, args.manifold, args.root, args.repo_id, args.images, args.environment_state)
     except DatasetRootError as error:

@@ -1,5 +1,6 @@
 """The Hub dataset card of a converted LASA dataset, with the data's source, licence and citation."""
 
+from .poses import GRIPPER_CLOSING_RADIUS, ORIENTATION_RADIUS, POSE_MANIFOLDS, POSE_SPEC
 from .sphere_projection import SPHERE_SCALE
 
 LASA_BIBTEX = """@article{khansarizadeh2011seds,
@@ -33,10 +34,30 @@ def lasa_dataset_card_kwargs(shape: str, manifold: str, fps: int, images: bool) 
     They fill LeRobot's dataset card template (description, homepage, licence, citation); LeRobot adds the
     features from `meta/info.json`.
     """
+    orientation_text = (
+        "q = q_goal exp(v) (Hamilton product; the exponential map of S^3 at the goal q_goal = (0, 1, 0, 0) along "
+        f"q_goal (0, v)) of the tangent path v = {ORIENTATION_RADIUS} P / max ||P|| (at most {ORIENTATION_RADIUS} rad "
+        "from the goal on S^3), where P is "
+        "the planar path (x, y) lifted by a height z proportional to the path length still to go; the hemisphere is "
+        "continuous along each episode (consecutive dot products > 0)"
+    )
     if manifold == "euclidean":
         geometry = (
             "`observation.state` and `action` are planar positions (x, y) in millimetres, float32; the "
             "demonstrations end at the origin."
+        )
+    elif manifold == "orientation":
+        geometry = (
+            "`observation.state` and `action` are unit quaternions (qw, qx, qy, qz), scalar first, float32 "
+            f"(policy manifold `sphere`): {orientation_text}. All demonstrations end at q_goal."
+        )
+    elif manifold == "pose":
+        geometry = (
+            "`observation.state` and `action` are poses [x, y, z, qw, qx, qy, qz, gripper], float32 (policy "
+            f"manifold `{POSE_SPEC}`): the lifted position P in millimetres, the unit quaternion "
+            f"{orientation_text}, and a gripper opening in [0, 1] that closes smoothly within "
+            f"{GRIPPER_CLOSING_RADIUS:.0%} of the largest distance to the goal. All demonstrations end at the goal "
+            "[0, 0, 0, 0, 1, 0, 0, 0]."
         )
     else:
         geometry = (
@@ -46,17 +67,19 @@ def lasa_dataset_card_kwargs(shape: str, manifold: str, fps: int, images: bool) 
             "points of all demonstrations of the shape; the inverse, on the upper hemisphere, is "
             "x = m + (p_x, p_y) / (s p_z)."
         )
-    image_text = (
-        "`observation.image` is a 48x48 drawing of the path so far (grayscale in three channels, PNG)."
-        if images
-        else "The dataset has no images (converted with `--no-images`)."
-    )
+    state_only = manifold in POSE_MANIFOLDS
+    if images:
+        image_text = "`observation.image` is a 48x48 drawing of the path so far (grayscale in three channels, PNG)."
+    else:
+        image_text = "The dataset has no images (" + (
+            "state-only)." if state_only else "converted with `--no-images`)."
+        )
     description = "\n\n".join(
         [
             (
                 f"The LASA handwriting demonstrations of the shape **{shape}** on the **{manifold}** manifold, converted "
                 f"for the Riemannian Flow Matching Policy (`lerobot-rfmp`) with `lerobot-rfmp-convert-lasa --shape {shape} "
-                f"--manifold {manifold}{'' if images else ' --no-images'}`."
+                f"--manifold {manifold}{'' if images or state_only else ' --no-images'}`."
             ),
             f"One episode per demonstration, 200 frames each at {fps} FPS (every 5th point of the 1000 recorded, "
             "the last one included). " + geometry + " The action of frame k is the position of frame k + 1 (the "
