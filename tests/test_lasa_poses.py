@@ -2,13 +2,16 @@
 
 import json
 
+import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
 
 from lerobot_rfmp.datasets.convert_lasa import convert_lasa, dataset_features, main
 from lerobot_rfmp.datasets.feature_manifolds import feature_manifold, with_manifold
+from lerobot_rfmp.envs import LASA_GYM_ID, LasaEnv, LasaEnvConfig
 from lerobot_rfmp.geometry.manifolds import factor_slices
 from lerobot_rfmp.lasa import ALL_MANIFOLDS, AVAILABLE_SHAPES, MANIFOLD_SPECS, POSE_SPEC, load_demonstrations
 from lerobot_rfmp.lasa.data import parse_task_description, task_description
@@ -261,3 +264,131 @@ def test_dataset_card_of_a_pose_dataset():
     assert POSE_SPEC in text and "(qw, qx" not in text and "--no-images" not in text and "state-only" in text
     text = lasa_dataset_card_kwargs("Sshape", "orientation", 43, images=False)["dataset_description"]
     assert "unit quaternions (qw, qx, qy, qz)" in text
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The environment.
+
+
+def replay(env: LasaEnv, demo: np.ndarray, n_steps: int) -> list:
+    return [env.step(demo[min(k + 1, len(demo) - 1)].astype(np.float32)) for k in range(n_steps)]
+
+
+@pytest.mark.filterwarnings("ignore:.*Box .* space")  # the pose's position is unbounded on purpose
+@pytest.mark.parametrize("manifold", POSE_VARIANTS)
+def test_pose_env_passes_the_gymnasium_checks_and_renders(manifold):
+    env = gym.make(LASA_GYM_ID, manifold=manifold, obs_type="environment_state_agent_pos", start="random")
+    check_env(env.unwrapped, skip_render_check=False)
+    env.reset(seed=0)
+    assert env.render().shape == (384, 384, 3)
+
+
+@pytest.mark.parametrize("manifold", POSE_VARIANTS)
+def test_pose_env_replays_a_demonstration_to_success(manifold):
+    demos = load_demonstrations("Sshape", manifold)
+    env = LasaEnv(manifold=manifold, episode_length=220)
+    observation, info = env.reset(seed=1)
+    assert info["demo_index"] == 1
+    np.testing.assert_array_equal(observation["agent_pos"], demos.positions[1, 0].astype(np.float32))
+    assert env.observation_space["agent_pos"].shape == env.action_space.shape == (demos.dim,)
+    results = replay(env, demos.positions[1], 220)
+    assert [r[-1]["is_success"] for r in results] == [False] * 219 + [True]
+    assert results[-1][-1]["dtw_distance"] < 1e-5 and min(r[1] for r in results) > -1e-5
+    # Flipping the sign of the quaternion changes neither the reward nor the success.
+    env.reset(seed=1)
+    flipped = demos.positions[1].copy()
+    quaternion_part(flipped, manifold)[1::2] *= -1
+    flipped_results = replay(env, flipped, 220)
+    assert flipped_results[-1][-1]["is_success"]
+    np.testing.assert_allclose([r[1] for r in flipped_results], [r[1] for r in results], atol=1e-6)
+    # Stopping short of the goal is no success.
+    env.reset(seed=1)
+    assert not replay(env, demos.positions[1, :170], 220)[-1][-1]["is_success"]
+
+
+def test_pose_success_needs_every_factor_at_the_goal():
+    env = LasaEnv(manifold="pose", episode_length=1)
+    goal = env.demos.goal
+    for offset, success in [
+        ((), True),
+        ((0, 5.0), False),  # 5 mm away
+        ((7, 0.5), False),  # gripper half open
+        ((7, 0.01), True),
+    ]:
+        env.reset(seed=0)
+        action = goal.copy()
+        if offset:
+            action[offset[0]] += offset[1]
+        assert env.step(action)[-1]["is_success"] == success
+    env.reset(seed=0)
+    tilted = quaternion_multiply(goal[3:7], quaternion_exp(np.array([0.0, 0.0, 0.2])))  # 0.2 rad away on S^3
+    assert not env.step(np.concatenate([goal[:3], tilted, [0.0]]))[-1]["is_success"]
+    env.reset(seed=0)
+    assert env.step(np.concatenate([goal[:3], -goal[3:7], [0.0]]))[-1]["is_success"]  # -q is the same
+
+
+def test_pose_actions_are_projected_onto_the_manifold():
+    env = LasaEnv(manifold="pose")
+    env.reset(seed=0)
+    observation, reward, *_ = env.step(np.array([1e30, -2.0, 3.0, 0.0, 30.0, 0.0, -40.0, 1.7]))
+    state = observation["agent_pos"]
+    assert state.dtype == np.float32 and np.isfinite(state).all() and np.isfinite(reward)
+    np.testing.assert_allclose(state[3:], [0.0, 0.6, 0.0, -0.8, 1.0], atol=1e-7)
+    assert env.step(np.array([0, 0, 0, 1e-300, 0, 0, 0, -3.0]))[0]["agent_pos"][3:].tolist() == [1, 0, 0, 0, 0]
+    orientation = LasaEnv(manifold="orientation")
+    orientation.reset(seed=0)
+    state = orientation.step(np.array([2.0, 0.0, 0.0, 0.0]))[0]["agent_pos"]
+    np.testing.assert_array_equal(state, [1.0, 0.0, 0.0, 0.0])
+    for seed in range(5):  # random starts stay on the manifold too
+        start = LasaEnv(manifold="pose", start="random").reset(seed=seed)[0]["agent_pos"]
+        assert abs(np.linalg.norm(start[3:7]) - 1) < 1e-6 and 0 <= start[7] <= 1
+
+
+@pytest.mark.parametrize(
+    ("manifold", "action", "message"),
+    [
+        ("pose", [0.0] * 7, "shape"),
+        ("pose", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], "quaternion of An action must be a nonzero"),
+        ("pose", [0.0, 0.0, np.nan, 1.0, 0.0, 0.0, 0.0, 1.0], "finite"),
+        ("pose", [1e39, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], "float32 range"),
+        ("orientation", [0.0, 0.0, 0.0, 0.0], "nonzero"),
+        ("orientation", [1.0, 0.0, 0.0], "shape"),
+    ],
+)
+def test_pose_env_refuses_bad_actions(manifold, action, message):
+    env = LasaEnv(manifold=manifold)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=message):
+        env.step(np.array(action))
+
+
+@pytest.mark.parametrize("manifold", POSE_VARIANTS)
+def test_pose_env_and_config_refuse_pixels(manifold):
+    for obs_type in ("pixels", "pixels_agent_pos"):
+        with pytest.raises(ValueError, match="state-only"):
+            LasaEnv(manifold=manifold, obs_type=obs_type)
+        with pytest.raises(ValueError, match="state-only"):
+            LasaEnvConfig(manifold=manifold, obs_type=obs_type)
+    config = LasaEnvConfig(manifold=manifold, obs_type="environment_state_agent_pos")
+    dim = load_demonstrations("Sshape", manifold).dim
+    assert {key: feature.shape for key, feature in config.features.items()} == {
+        "action": (dim,),
+        "agent_pos": (dim,),
+        "environment_state": (dim,),
+    }
+
+
+def test_pose_env_through_lerobot():
+    from lerobot.envs.factory import make_env
+    from lerobot.envs.utils import preprocess_observation
+
+    vector_env = make_env(LasaEnvConfig(manifold="pose", episode_length=5), n_envs=2)["lasa"][0]
+    try:
+        observation, _ = vector_env.reset(seed=[0, 1])
+        assert preprocess_observation(observation)["observation.state"].shape == (2, 8)
+        for _ in range(5):
+            _, _, _, truncated, info = vector_env.step(observation["agent_pos"])
+        assert truncated.all() and info["final_info"]["dtw_distance"].shape == (2,)
+        assert vector_env.call("task_description")[0] == task_description("Sshape", "pose")
+    finally:
+        vector_env.close()

@@ -6,7 +6,13 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
 
-from lerobot_rfmp.envs.lasa_env import DEFAULT_EPISODE_LENGTH, LASA_GYM_ID, OBS_TYPES, SETTING_INTERVALS, STARTS
+from lerobot_rfmp.envs.lasa_env import (
+    DEFAULT_EPISODE_LENGTH,
+    LASA_GYM_ID,
+    SETTING_INTERVALS,
+    STARTS,
+    check_obs_type,
+)
 from lerobot_rfmp.lasa import LasaDemonstrations, load_demonstrations
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
 from lerobot_rfmp.validation import check_numeric_settings, config_errors_logged
@@ -21,7 +27,10 @@ class LasaEnvConfig(EnvConfig):
         task: The LASA shape, one of `lerobot_rfmp.lasa.AVAILABLE_SHAPES` (e.g. "Sshape", "WShape", "Multi_L").
         fps: Steps per second. None takes the demonstrations' rate (the fps of the converted dataset); another value
             is an error, since one step of the environment is one step of the dataset.
-        manifold: "euclidean" (positions in millimetres on R^2) or "sphere" (unit vectors of S^2).
+        manifold: "euclidean" (positions in millimetres on R^2), "sphere" (unit vectors of S^2), "orientation"
+            (unit quaternions (qw, qx, qy, qz) of S^3; policy manifold "sphere") or "pose" ([x, y, z, qw, qx, qy,
+            qz, gripper]; policy manifold "euclidean:3,sphere:4,euclidean:1"), see `lerobot_rfmp.lasa.poses`. The
+            last two are state-only.
         start: "demo" starts from the demonstrations' own starts (demonstration `seed % n_demos` when reset with a
             seed, else in turn); "random" from a random demonstration's start plus Gaussian noise.
         start_noise: Standard deviation of the "random" start noise, as a fraction of the demonstrations' extent
@@ -31,7 +40,8 @@ class LasaEnvConfig(EnvConfig):
         goal_tolerance: Success radius around the goal at the last step, as a fraction of the extent.
         obs_type: "state" (`agent_pos` -> `observation.state`), "pixels" (`pixels` -> `observation.image`, 48x48
             grayscale in three channels), "pixels_agent_pos" (both) or "environment_state_agent_pos" (the state
-            and a copy of it as `observation.environment_state`, for LeRobot's diffusion policy).
+            and a copy of it as `observation.environment_state`, for LeRobot's diffusion policy). "orientation"
+            and "pose" take "state" or "environment_state_agent_pos" only.
         render_mode: "rgb_array", for the videos of `lerobot-eval`.
     """
 
@@ -71,8 +81,7 @@ class LasaEnvConfig(EnvConfig):
     def _checked_demonstrations(self) -> LasaDemonstrations:
         """The demonstrations of `task` on `manifold`, after checking every setting against them."""
         check_numeric_settings({name: getattr(self, name) for name in SETTING_INTERVALS}, SETTING_INTERVALS)
-        if self.obs_type not in OBS_TYPES:
-            raise ValueError(f"`obs_type` must be one of {OBS_TYPES}. Got {self.obs_type!r}.")
+        check_obs_type(self.manifold, self.obs_type)
         if self.start not in STARTS:
             raise ValueError(f"`start` must be one of {STARTS}. Got {self.start!r}.")
         demos = load_demonstrations(self.task, self.manifold)

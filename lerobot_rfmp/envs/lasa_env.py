@@ -1,14 +1,18 @@
-"""A gymnasium environment that replays LASA handwriting motions with position actions, on R^2 or S^2."""
+"""A gymnasium environment that replays LASA handwriting motions with position actions, on R^2 or S^2, and the
+orientations (S^3) and poses (R^3 x S^3 x R) made from them."""
 
+import functools
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from lerobot_rfmp.lasa import load_demonstrations, render_observation_image, render_scene
+from lerobot_rfmp.lasa import POSE_MANIFOLDS, load_demonstrations, render_observation_image, render_scene
+from lerobot_rfmp.lasa.poses import planar_view
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
-from lerobot_rfmp.metrics import demonstration_bounds, dtw_distance, normalized_coordinates
+from lerobot_rfmp.metrics import demonstration_bounds, dtw_distance, normalized_coordinates, pointwise_distance
+from lerobot_rfmp.quaternions import quaternion_distance
 from lerobot_rfmp.validation import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, check_numeric_settings
 
 LASA_GYM_ID = "lerobot_rfmp/LASA-v0"
@@ -17,8 +21,48 @@ OBS_TYPES = ("state", "pixels", "pixels_agent_pos", "environment_state_agent_pos
 STARTS = ("demo", "random")
 # The valid values of the numeric settings, shared with `--env.type=lasa`'s config.
 SETTING_INTERVALS = {"start_noise": NON_NEGATIVE, "episode_length": AT_LEAST_ONE, "goal_tolerance": POSITIVE}
+PIXEL_OBS_TYPES = ("pixels", "pixels_agent_pos")
 # The largest position coordinate on R^2: observations are float32.
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
+# The factors of a pose: position (mm), unit quaternion (w, x, y, z), gripper opening in [0, 1].
+_POSITION, _QUATERNION, _GRIPPER = slice(0, 3), slice(3, 7), slice(7, 8)
+
+
+def check_obs_type(manifold: str, obs_type: str) -> None:
+    """Raise ValueError for an unknown `obs_type`, or for pixels on the state-only "orientation" and "pose"."""
+    if obs_type not in OBS_TYPES:
+        raise ValueError(f"`obs_type` must be one of {OBS_TYPES}. Got {obs_type!r}.")
+    if manifold in POSE_MANIFOLDS and obs_type in PIXEL_OBS_TYPES:
+        raise ValueError(
+            f"The LASA {manifold!r} environment is state-only (its datasets have no images): `obs_type` must be "
+            f"'state' or 'environment_state_agent_pos'. Got {obs_type!r}."
+        )
+
+
+def _space_bounds(manifold: str, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """The float32 (low, high) of the action and state spaces."""
+    if manifold == "euclidean":
+        return np.full(dim, -np.inf, np.float32), np.full(dim, np.inf, np.float32)
+    low, high = np.full(dim, -1.0, np.float32), np.full(dim, 1.0, np.float32)
+    if manifold == "pose":
+        low[_POSITION], high[_POSITION] = -np.inf, np.inf
+        low[_GRIPPER] = 0.0
+    return low, high
+
+
+def _unit(vector: np.ndarray, what: str) -> np.ndarray:
+    """The finite `vector` normalized to unit norm; ValueError if it is zero."""
+    # Scaled by its largest entry first, so that neither huge nor tiny vectors overflow or vanish.
+    largest = np.abs(vector).max()
+    if largest == 0:
+        raise ValueError(f"{what} must be a nonzero vector (it is normalized to unit norm).")
+    vector = vector / largest
+    return vector / np.linalg.norm(vector)
+
+
+def _within_float32(position: np.ndarray, what: str) -> None:
+    if np.abs(position).max() > _FLOAT32_MAX:
+        raise ValueError(f"{what} must be within the float32 range (|x| <= 3.4e38). Got {position}.")
 
 
 class LasaEnv(gym.Env):
@@ -26,21 +70,28 @@ class LasaEnv(gym.Env):
     ## Description
 
     Draw a shape of the LASA handwriting dataset by moving a point, either on the plane R^2 (raw millimetres) or on
-    the unit sphere S^2 (the planar data under the central projection of `lerobot_rfmp.lasa.sphere_projection`).
-    The motion is position-controlled: the action is the next position. All demonstrations of a shape end at one
-    shared goal; a good policy follows the demonstrations, reaches the goal and stays there until the episode ends
-    (by default 50 steps after the 200 steps of a demonstration).
+    the unit sphere S^2 (the planar data under the central projection of `lerobot_rfmp.lasa.sphere_projection`),
+    or follow the orientations on S^3 ("orientation") or the poses on R^3 x S^3 x R ("pose") made from the shape
+    by `lerobot_rfmp.lasa.poses` (state-only). The motion is position-controlled: the action is the next position
+    (or orientation, or pose). All demonstrations of a shape end at one shared goal; a good policy follows the
+    demonstrations, reaches the goal and stays there until the episode ends (by default 50 steps after the 200
+    steps of a demonstration).
 
     ## Action Space
 
     The action is an `ndarray` with shape `(D,)`, the next position, in the dataset's units.
 
-    | Manifold  | D | Action                                             | Min  | Max |
-    |-----------|---|----------------------------------------------------|------|-----|
-    | euclidean | 2 | x, y in millimetres                                | -Inf | Inf |
-    | sphere    | 3 | x, y, z of a vector, normalized onto S^2 on `step` | -1.0 | 1.0 |
+    | Manifold    | D | Action                                                                   | Min  | Max |
+    |-------------|---|--------------------------------------------------------------------------|------|-----|
+    | euclidean   | 2 | x, y in millimetres                                                      | -Inf | Inf |
+    | sphere      | 3 | x, y, z of a vector, normalized onto S^2 on `step`                       | -1.0 | 1.0 |
+    | orientation | 4 | qw, qx, qy, qz of a quaternion, normalized onto S^3 on `step`            | -1.0 | 1.0 |
+    | pose        | 8 | x, y, z (mm); qw, qx, qy, qz, normalized onto S^3; gripper, clipped to [0, 1] | -Inf, -1.0, 0.0 | Inf, 1.0, 1.0 |
 
-    An action that is not finite, has another shape or (on the sphere) is zero raises a `ValueError`.
+    An action that is not finite, has another shape, is beyond the float32 range (a position) or has a zero
+    quaternion or sphere part raises a `ValueError`. The state is the action after that projection, so it is
+    always finite and on the manifold; a quaternion keeps the sign the action gave it (q and -q are the same
+    orientation, and every distance below treats them alike).
 
     ## Observation Space
 
@@ -54,28 +105,33 @@ class LasaEnv(gym.Env):
 
     The picture is `lerobot_rfmp.lasa.render_observation_image` of the positions visited so far, so it is identical
     to the dataset's `observation.image` for the same path: blank (R^2) or an empty grey sphere (S^2) at the start.
+    "orientation" and "pose" have no pictures: their `obs_type` is `state` or `environment_state_agent_pos`.
 
     ## Rewards
 
     *r = -min_j ||n(x) - n(d_j)||*, minus the distance of the new position x to the nearest point d_j of any
     demonstration, in normalized coordinates n: on R^2 each axis is min-max scaled over the demonstrations to
-    [-1, 1] (as the policies normalize it); on S^2 n is the identity (chordal distance of unit vectors).
+    [-1, 1] (as the policies normalize it); on S^2 n is the identity (chordal distance of unit vectors). On
+    "orientation" and "pose" the distance is `lerobot_rfmp.metrics.pointwise_distance`: per factor (position and
+    gripper min-max scaled, the quaternion's geodesic distance to the nearer of +-q), root of the sum of squares.
 
     ## Success and metrics
 
     `info["is_success"]` is False at every step except the last one of the episode, where it is True if the final
     position is within `goal_tolerance * extent` of the shared goal; `extent` is the largest distance of a
-    demonstration point to the goal (millimetres on R^2, geodesic angle in radians on S^2). Reaching the goal and
-    leaving it again does not count. At the last step `info["dtw_distance"]` is the `lerobot_rfmp.metrics`
-    `dtw_distance` of the whole rollout (start included) to the nearest demonstration, in the normalized
-    coordinates n.
+    demonstration point to the goal (millimetres on R^2, geodesic angle in radians on S^2). A pose must be within
+    the tolerance per factor: its position (mm), its orientation (arccos |<q, q_goal>|, radians, so q and -q count
+    the same) and its gripper, each against the extent of that factor. Reaching the goal and leaving it again does
+    not count. At the last step `info["dtw_distance"]` is the `lerobot_rfmp.metrics` `dtw_distance` of the whole
+    rollout (start included) to the nearest demonstration, in the normalized coordinates n.
 
     ## Starting State
 
     - `start="demo"`: the start of a demonstration: demonstration `seed % n_demos` when `reset` gets a seed, else
       the next one in turn (the counter continues after the last demonstration used).
     - `start="random"`: the start of a random demonstration plus Gaussian noise of standard deviation
-      `start_noise * extent` per ambient coordinate, normalized back onto S^2 on the sphere.
+      `start_noise * extent` per ambient coordinate, normalized back onto S^2 on the sphere (per factor on a pose,
+      with that factor's extent: the quaternion normalized, the gripper clipped to [0, 1]).
 
     `reset` returns `info["demo_index"]`, the demonstration whose start was used.
 
@@ -87,12 +143,14 @@ class LasaEnv(gym.Env):
     ## Arguments
 
     - `shape`: a name of `lerobot_rfmp.lasa.AVAILABLE_SHAPES`, default `"Sshape"`.
-    - `manifold`: `"euclidean"` or `"sphere"`.
-    - `obs_type`: `"state"`, `"pixels"`, `"pixels_agent_pos"` or `"environment_state_agent_pos"`.
+    - `manifold`: `"euclidean"`, `"sphere"`, `"orientation"` or `"pose"`.
+    - `obs_type`: `"state"`, `"pixels"`, `"pixels_agent_pos"` or `"environment_state_agent_pos"` (the first and the
+      last on "orientation" and "pose").
     - `start`, `start_noise`: see Starting State (default `"demo"`, 0.05).
     - `episode_length`: steps per episode, default 250.
     - `goal_tolerance`: success radius as a fraction of `extent`, default 0.02.
-    - `render_mode`: `"rgb_array"` (a 384x384 picture of the demonstrations and the rollout) or None.
+    - `render_mode`: `"rgb_array"` (a 384x384 picture of the demonstrations and the rollout; of their
+      `lerobot_rfmp.lasa.poses.planar_view` on "orientation" and "pose") or None.
 
     ```python
     import gymnasium as gym
@@ -119,8 +177,7 @@ class LasaEnv(gym.Env):
         goal_tolerance: float = 0.02,
         render_mode: str | None = "rgb_array",
     ):
-        if obs_type not in OBS_TYPES:
-            raise ValueError(f"`obs_type` must be one of {OBS_TYPES}. Got {obs_type!r}.")
+        check_obs_type(manifold, obs_type)
         if start not in STARTS:
             raise ValueError(f"`start` must be one of {STARTS}. Got {start!r}.")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -144,13 +201,13 @@ class LasaEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": self.demos.fps}
 
         dim = self.demos.dim
-        bound = 1.0 if manifold == "sphere" else np.inf
-        self.action_space = spaces.Box(-bound, bound, shape=(dim,), dtype=np.float32)
+        low, high = _space_bounds(manifold, dim)
+        self.action_space = spaces.Box(low, high, shape=(dim,), dtype=np.float32)
         observation_spaces = {}
         if obs_type in ("state", "pixels_agent_pos", "environment_state_agent_pos"):
-            observation_spaces["agent_pos"] = spaces.Box(-bound, bound, shape=(dim,), dtype=np.float32)
+            observation_spaces["agent_pos"] = spaces.Box(low, high, shape=(dim,), dtype=np.float32)
         if obs_type == "environment_state_agent_pos":
-            observation_spaces["environment_state"] = spaces.Box(-bound, bound, shape=(dim,), dtype=np.float32)
+            observation_spaces["environment_state"] = spaces.Box(low, high, shape=(dim,), dtype=np.float32)
         if obs_type in ("pixels", "pixels_agent_pos"):
             image_shape = (OBSERVATION_SIZE, OBSERVATION_SIZE, 3)
             observation_spaces["pixels"] = spaces.Box(0, 255, shape=image_shape, dtype=np.uint8)
@@ -159,7 +216,7 @@ class LasaEnv(gym.Env):
         points = self.demos.positions.reshape(-1, dim)
         self._low, self._high = demonstration_bounds(self.demos.positions)
         self._normalized_demos = self._normalize(self.demos.positions)
-        self._extent = self._distance_to_goal(points).max()
+        self._extent = self._distance_to_goal(points).max(axis=0)
         self._next_demo = 0
         self._path: list[np.ndarray] = []
 
@@ -168,9 +225,36 @@ class LasaEnv(gym.Env):
         return normalized_coordinates(points, self.manifold, self._low, self._high)
 
     def _distance_to_goal(self, points: np.ndarray) -> np.ndarray:
+        """The distances (..., F) of points (..., D) to the goal, one per factor (F = 3 on a pose, else 1)."""
+        goal = self.demos.goal
         if self.manifold == "sphere":
-            return np.arccos(np.clip(points @ self.demos.goal, -1.0, 1.0))
-        return np.linalg.norm(points - self.demos.goal, axis=-1)
+            return np.arccos(np.clip(points @ goal, -1.0, 1.0))[..., None]
+        if self.manifold == "orientation":
+            return quaternion_distance(points, goal)[..., None]
+        if self.manifold == "pose":
+            position = np.linalg.norm(points[..., _POSITION] - goal[_POSITION], axis=-1)
+            angle = quaternion_distance(points[..., _QUATERNION], goal[_QUATERNION])
+            return np.stack([position, angle, np.abs(points[..., 7] - goal[7])], axis=-1)
+        return np.linalg.norm(points - goal, axis=-1)[..., None]
+
+    def _noise_scale(self) -> float | np.ndarray:
+        """The standard deviation of the random start noise, per ambient coordinate on a pose."""
+        if self.manifold == "pose":
+            per_factor = np.repeat(self._extent, [3, 4, 1])
+            return self.start_noise * per_factor
+        return self.start_noise * self._extent[0]
+
+    def _projected(self, point: np.ndarray, what: str) -> np.ndarray:
+        """`point` (float64, finite) on the manifold: the sphere and quaternion parts normalized, the gripper
+        clipped. Raises ValueError for what cannot be projected."""
+        if self.manifold in ("sphere", "orientation"):
+            return _unit(point, f"{what} on the {self.manifold}")
+        if self.manifold == "pose":
+            _within_float32(point[_POSITION], f"The position of {what}")
+            quaternion = _unit(point[_QUATERNION], f"The quaternion of {what}")
+            return np.concatenate([point[_POSITION], quaternion, np.clip(point[_GRIPPER], 0.0, 1.0)])
+        _within_float32(point, f"{what} (a position)")
+        return point
 
     def _observation(self) -> dict[str, np.ndarray]:
         observation = {}
@@ -190,10 +274,12 @@ class LasaEnv(gym.Env):
             position = self.demos.positions[demo_index, 0]
         else:
             demo_index = int(self.np_random.integers(self.demos.n_demos))
-            noise = self.np_random.normal(scale=self.start_noise * self._extent, size=self.demos.dim)
+            noise = self.np_random.normal(scale=self._noise_scale(), size=self.demos.dim)
             position = self.demos.positions[demo_index, 0] + noise
             if self.manifold == "sphere":
                 position = position / np.linalg.norm(position)
+            elif self.manifold in POSE_MANIFOLDS:
+                position = self._projected(position, "The start")
         # The path is kept in float32, the precision of the observations, so that pictures match the dataset's.
         self._path = [position.astype(np.float32)]
         return self._observation(), {"demo_index": demo_index}
@@ -204,26 +290,17 @@ class LasaEnv(gym.Env):
             raise ValueError(f"The action must have shape {self.action_space.shape}. Got {action.shape}.")
         if not np.all(np.isfinite(action)):
             raise ValueError(f"The action must be finite. Got {action}.")
-        if self.manifold == "sphere":
-            # Scaled by its largest entry first, so that neither huge nor tiny vectors overflow or vanish.
-            largest = np.abs(action).max()
-            if largest == 0:
-                raise ValueError("An action on the sphere must be a nonzero vector (it is normalized onto S^2).")
-            action = action / largest
-            action = action / np.linalg.norm(action)
-        elif np.abs(action).max() > _FLOAT32_MAX:
-            raise ValueError(f"The action must be a position within the float32 range (|x| <= 3.4e38). Got {action}.")
-        self._path.append(action.astype(np.float32))
+        self._path.append(self._projected(action, "An action").astype(np.float32))
 
         position = self._normalize(self._path[-1].astype(np.float64))
-        reward = -float(np.linalg.norm(self._normalized_demos - position, axis=-1).min())
+        reward = -float(pointwise_distance(self._normalized_demos, position, self.manifold).min())
         truncated = len(self._path) > self.episode_length
         info: dict[str, Any] = {"is_success": False}
         if truncated:
-            at_goal = self._distance_to_goal(self._path[-1].astype(np.float64)) <= self.goal_tolerance * self._extent
+            distance = self._distance_to_goal(self._path[-1].astype(np.float64))
             rollout = self._normalize(np.stack(self._path).astype(np.float64))
-            info["is_success"] = bool(at_goal)
-            info["dtw_distance"] = min(dtw_distance(rollout, demo) for demo in self._normalized_demos)
+            info["is_success"] = bool(np.all(distance <= self.goal_tolerance * self._extent))
+            info["dtw_distance"] = min(dtw_distance(rollout, demo, self.manifold) for demo in self._normalized_demos)
         return self._observation(), reward, False, truncated, info
 
     def render(self) -> np.ndarray | None:
@@ -232,4 +309,8 @@ class LasaEnv(gym.Env):
                 "Calling `render` without a render mode: make the environment with render_mode='rgb_array'."
             )
             return None
-        return render_scene(np.stack(self._path), self.manifold, self.demos.positions, self.demos.goal)
+        path, demos, goal = np.stack(self._path), self.demos.positions, self.demos.goal
+        if self.manifold in POSE_MANIFOLDS:
+            view = functools.partial(planar_view, manifold=self.manifold)
+            return render_scene(view(path), "euclidean", view(demos), view(goal))
+        return render_scene(path, self.manifold, demos, goal)
