@@ -5,14 +5,12 @@ from collections.abc import Callable
 import torch
 from torch import Tensor
 
-from .geometry.base_distributions import ManifoldBaseDistribution
-from .geometry.geodesic_path import GeodesicProbabilityPath
+from .geometry.action_space import ActionSpace
 
 
 def flow_matching_loss(
     velocity: Callable[[Tensor, Tensor], Tensor],
-    path: GeodesicProbabilityPath,
-    base_distribution: ManifoldBaseDistribution,
+    action_space: ActionSpace,
     target: Tensor,
     mask: Tensor,
     generator: torch.Generator | None = None,
@@ -20,14 +18,15 @@ def flow_matching_loss(
     """The squared error of the learned velocity against the geodesic path's, averaged over the masked-in entries.
 
     velocity: the learned field v(x_t, t), tangent at x_t, for chunks (N, T, D) and times (N,).
+    action_space: the manifold of the actions, with its geodesic path and base distribution.
     target: the data chunks x1 (N, T, D); mask: (N, T), the chunk steps that count.
     Draws one base sample per chunk, copied into every step (paper, Sec. III-A), then one flow time per chunk.
     """
     num_samples = target.shape[0]
-    x0 = base_distribution.sample(
+    x0 = action_space.base_distribution.sample(
         (num_samples, 1), generator=generator, device=target.device, dtype=target.dtype
     ).expand_as(target)
     t = torch.rand(num_samples, device=target.device, dtype=target.dtype, generator=generator)
-    xt, ut = path.sample_location_and_conditional_flow(x0, target, t.view(-1, 1))
+    xt, ut = action_space.path.sample_location_and_conditional_flow(x0, target, t.view(-1, 1))
     squared_error = ((velocity(xt, t) - ut) ** 2).sum(dim=-1)  # metric norm: the embedding's inner product
     return (squared_error * mask).sum() / mask.sum().clamp(min=1)

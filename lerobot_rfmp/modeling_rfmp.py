@@ -16,10 +16,7 @@ from torch import Tensor, nn
 
 from .configuration_rfmp import SAMPLING_SETTINGS, RFMPConfig
 from .flow_matching import flow_matching_loss
-from .geometry.base_distributions import ManifoldBaseDistribution
-from .geometry.geodesic_path import GeodesicProbabilityPath
-from .geometry.manifolds import check_point_on_manifold, make_manifold
-from .geometry.ode_solvers import sample_flow
+from .geometry.action_space import ActionSpace
 from .training_samples import build_training_samples, sample_context_gap
 from .validation import config_errors_logged
 from .vector_field import MLPVectorField
@@ -238,7 +235,7 @@ class RFMPPolicy(PreTrainedPolicy):
             raise ValueError(f"'{key}' contains NaN or infinite values.")
 
     def _check_on_manifold(self, key: str, value: Tensor) -> None:
-        ok, reason = check_point_on_manifold(value, self.config.manifold, self.config.manifold_atol)
+        ok, reason = self.model.action_space.check_point(value, self.config.manifold_atol)
         if not ok:
             raise ValueError(f"'{key}' is not on the manifold '{self.config.manifold}': {reason}.")
 
@@ -271,11 +268,7 @@ class RFMPModel(nn.Module):
         super().__init__()
         self.config = config
         self.action_dim = config.action_feature.shape[0]
-        self.manifold = make_manifold(config.manifold, self.action_dim)
-        self.path = GeodesicProbabilityPath(self.manifold)
-        self.base_distribution = ManifoldBaseDistribution(
-            config.manifold, self.action_dim, config.euclidean_base_sigma, config.sphere_base_sigma
-        )
+        self.action_space = ActionSpace.from_config(config)  # the states live on the same manifold
         # A frame's features: the image features of each camera, then the state when it is used.
         self.uses_state = config.robot_state_feature is not None and (config.use_state or not config.image_features)
         self.image_keys = list(config.image_features)
@@ -323,8 +316,9 @@ class RFMPModel(nn.Module):
         if self.config.state_noise_std == 0:
             return states
         noise = torch.randn(states.shape, device=states.device, dtype=states.dtype, generator=generator)
-        noise = self.manifold.proju(states, self.config.state_noise_std * noise)
-        return self.manifold.expmap(states, noise)
+        manifold = self.action_space.manifold
+        noise = manifold.proju(states, self.config.state_noise_std * noise)
+        return manifold.expmap(states, noise)
 
     def embed_observation_vector(self, reference: Tensor, context: Tensor, gap: Tensor) -> Tensor:
         """The observation vector o = [reference, context, gap / context_window] through the field's first layer."""
@@ -334,7 +328,7 @@ class RFMPModel(nn.Module):
     def velocity(self, x: Tensor, t: Tensor, observation_embedding: Tensor) -> Tensor:
         """The field at chunks x (N, horizon, D) and times t (N,), projected onto the tangent space at x."""
         raw = self.vector_field(x.flatten(1), t.unsqueeze(-1), observation_embedding).view_as(x)
-        return self.manifold.proju(x, raw)
+        return self.action_space.manifold.proju(x, raw)
 
     def encodes_whole_window(self, window_length: int) -> bool:
         """Whether training encodes all `window_length` frames of a window rather than only those in use."""
@@ -366,8 +360,7 @@ class RFMPModel(nn.Module):
             )
             return flow_matching_loss(
                 lambda xt, t: self.velocity(xt, t, embedding),
-                self.path,
-                self.base_distribution,
+                self.action_space,
                 samples.target,
                 samples.mask,
                 generator,
@@ -390,16 +383,15 @@ class RFMPModel(nn.Module):
         cfg = self.config
         batch_size = reference.shape[0]
         if noise is None:
-            noise = self.base_distribution.sample(
+            noise = self.action_space.base_distribution.sample(
                 (batch_size,), temperature=cfg.sampling_temperature, device=reference.device, dtype=reference.dtype
             )
         x0 = noise.repeat(1, cfg.horizon).view(batch_size, cfg.horizon, -1)
         embedding = self.embed_observation_vector(reference, context, gap)
         # The solver hands its time grid to the field, which prepares its time-dependent terms for it.
-        return sample_flow(
+        return self.action_space.sample_flow(
             lambda times: self.vector_field.condition_on(embedding, times),
             x0,
-            self.manifold,
             cfg.ode_solver,
             cfg.ode_steps,
             cfg.ode_atol,

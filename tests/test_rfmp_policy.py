@@ -288,7 +288,7 @@ def test_state_noise_moves_states_along_the_manifold():
     states = random_states("sphere", 1000)
     moved = policy.model.perturb_states(states)
     torch.testing.assert_close(moved.norm(dim=-1), torch.ones(1000))
-    angle = policy.model.manifold.dist(states, moved)
+    angle = policy.model.action_space.manifold.dist(states, moved)
     assert 0.04 < angle.mean() < 0.09
 
 

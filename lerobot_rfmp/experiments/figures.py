@@ -98,7 +98,8 @@ def plot_flows(results: list[dict], output_dir: Path, path: Path) -> bool:
                     features[:1].expand(n, -1),
                     features[1:].expand(n, -1),
                     torch.full((n,), gap),
-                    noise=model.base_distribution.sample((n,)),  # the full base distribution, as in the paper
+                    # The full base distribution, as in the paper.
+                    noise=model.action_space.base_distribution.sample((n,)),
                     return_trajectory=True,
                 )[:, :, 0]  # (steps + 1, n, D): the chunk's first action
             points = loaded.postprocessor(flow.reshape(-1, flow.shape[-1])).reshape(*flow.shape).numpy()

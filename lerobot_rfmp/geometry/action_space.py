@@ -1,0 +1,74 @@
+"""The action space of an RFMP policy: one object for everything that depends on the manifold of the actions.
+
+`ActionSpace` is built once from a manifold spec, the feature dimension and the base sigmas (`from_config` reads
+them from an `RFMPConfig`), and owns the geoopt manifold, the factor slices, the geodesic path, the base
+distribution, the on-manifold check, the solver rules and the sampler's call; the policy's states live on the same
+manifold. Nothing else needs the spec string.
+"""
+
+from collections.abc import Callable
+
+import torch
+
+from .base_distributions import ManifoldBaseDistribution
+from .geodesic_path import GeodesicProbabilityPath
+from .manifolds import check_point_on_manifold, factor_slices, is_euclidean, make_manifold
+from .ode_solvers import FIXED_STEP_SOLVERS, ODE_SOLVERS, GridVectorField, check_solver, sample_flow
+
+
+class ActionSpace:
+    """The (product) manifold of actions chunks are sampled on, with its base distribution and geodesic path.
+
+    Attributes:
+        spec: The manifold spec, e.g. "euclidean", "sphere" or "euclidean:3,sphere:4,euclidean:1".
+        dim: The ambient dimension of an action.
+        manifold: The geoopt manifold (`make_manifold`): operations broadcast over leading dimensions.
+        factors: ``(name, slice)`` of each factor of the last dimension (`factor_slices`).
+        is_euclidean: Whether the manifold is R^dim itself (a `geoopt.Euclidean`; a product of Euclidean factors
+            is not one).
+        path: The geodesic probability path on `manifold`.
+        base_distribution: The base distribution p0 (`ManifoldBaseDistribution`).
+        solvers: The ODE solvers that integrate on this manifold.
+    """
+
+    def __init__(self, spec: str, dim: int, euclidean_sigma: float = 1.0, sphere_sigma: float = 0.5):
+        self.spec = spec
+        self.dim = dim
+        self.factors = factor_slices(spec, dim)
+        self.manifold = make_manifold(spec, dim)
+        self.is_euclidean = is_euclidean(spec)
+        self.path = GeodesicProbabilityPath(self.manifold)
+        self.base_distribution = ManifoldBaseDistribution(spec, dim, euclidean_sigma, sphere_sigma)
+        self.solvers = ODE_SOLVERS if self.is_euclidean else FIXED_STEP_SOLVERS
+
+    @classmethod
+    def from_config(cls, config) -> "ActionSpace":
+        """The action space of an `RFMPConfig` with its manifold resolved and its action feature set."""
+        return cls(
+            config.manifold, config.action_feature.shape[0], config.euclidean_base_sigma, config.sphere_base_sigma
+        )
+
+    def check_solver(self, method: str) -> None:
+        """Raise ValueError unless `method` integrates on this manifold (`ode_solvers.check_solver`)."""
+        check_solver(method, self.is_euclidean, self.spec)
+
+    def check_point(self, x: torch.Tensor, atol: float) -> tuple[bool, str | None]:
+        """``(ok, reason)``: every entry of `x` (..., dim) is finite and every sphere part has unit norm within
+        `atol` (`check_point_on_manifold`)."""
+        return check_point_on_manifold(x, self.spec, atol)
+
+    def sample_flow(
+        self,
+        prepare_field: Callable[[tuple[float, ...]], GridVectorField],
+        x0: torch.Tensor,
+        method: str,
+        num_steps: int,
+        atol: float,
+        rtol: float,
+        return_trajectory: bool = False,
+    ) -> torch.Tensor:
+        """Integrate a learned field from base samples x0 on this manifold (`ode_solvers.sample_flow`)."""
+        return sample_flow(prepare_field, x0, self.manifold, method, num_steps, atol, rtol, return_trajectory)
+
+    def __repr__(self) -> str:
+        return f"ActionSpace({self.spec!r}, dim={self.dim})"
