@@ -1,9 +1,12 @@
 """Riemannian Flow Matching Policies for LeRobot.
 
-Importing this package registers the `rfmp` policy type with LeRobot.
+Importing this package registers the `rfmp` policy type with LeRobot, with its processor steps.
 """
 
-from . import envs  # noqa: F401  (registers the LASA environment)
+from . import (
+    envs,  # noqa: F401  (registers the LASA environment)
+    processor_rfmp,  # noqa: F401  (registers the per-factor normalization steps of saved pipelines)
+)
 from .configuration_rfmp import RFMPConfig
 
 __all__ = ["RFMPConfig"]

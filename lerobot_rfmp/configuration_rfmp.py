@@ -1,10 +1,14 @@
 """Configuration of the Riemannian Flow Matching Policy (Braun et al., IROS 2024)."""
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamConfig
+from lerobot.utils.constants import ACTION, OBS_STATE
 
+from .datasets.feature_manifolds import feature_manifold
 from .geometry.manifolds import factor_slices, is_euclidean, parse_manifold_spec
 from .geometry.ode_solvers import check_solver
 from .validation import (
@@ -67,11 +71,23 @@ class RFMPConfig(PreTrainedConfig):
           required. Each image is encoded by a ResNet-18 trained end-to-end (visuomotor RFMP); the state is added
           to the image features when the dataset has it and `use_state` is set.
         - Euclidean features are min-max normalized to [-1, 1]; sphere features are not normalized, since scaling
-          each dimension would take them off the sphere.
+          each dimension would take them off the sphere. On a product with sphere factors (a pose
+          [x, y, z, qw, qx, qy, qz, gripper] on "euclidean:3,sphere:4,euclidean:1") RFMP's own processor step
+          normalizes each Euclidean factor and leaves the sphere factors as they are (`processor_rfmp`).
 
     Args:
         manifold: The manifold of the state and action features: "euclidean", "sphere" (unit vectors of the
-            feature's dimension), or a product such as "euclidean:3,sphere:4,euclidean:1".
+            feature's dimension), or a product such as "euclidean:3,sphere:4,euclidean:1". None (the default)
+            takes the manifold the dataset declares for "action" (and "observation.state", which must agree) in
+            its metadata (`lerobot_rfmp.datasets.feature_manifolds`) when the policy is built from the dataset,
+            as `lerobot-train` does; a dataset that declares none, or no dataset at all (a config built in Python,
+            a policy built from an environment's features), gives "euclidean". A manifold given here must agree
+            with the dataset's declaration: a mismatch is an error naming both. A saved policy keeps its
+            manifold.
+        factor_normalization_mapping: The normalization of the Euclidean factors of a product manifold with
+            sphere factors, by feature type ("STATE", "ACTION"). None (the default) takes the modes of
+            `normalization_mapping` when the manifold is known, and `normalization_mapping` then holds IDENTITY
+            for those types: LeRobot's normalizer leaves such features whole to RFMP's per-factor step.
         horizon: Number of actions in a predicted chunk (T_a in the paper).
         n_action_steps: Number of actions of each chunk executed before replanning (T_e in the paper).
         context_window: The context observation is drawn from the last `context_window` observations before the
@@ -137,7 +153,8 @@ class RFMPConfig(PreTrainedConfig):
     )
 
     # Geometry.
-    manifold: str = "euclidean"
+    manifold: str | None = None
+    factor_normalization_mapping: dict[str, NormalizationMode] | None = None
 
     # Receding horizon and observation vector.
     horizon: int = 8
@@ -186,23 +203,62 @@ class RFMPConfig(PreTrainedConfig):
         super().__post_init__()
         with config_errors_logged("RFMPConfig"):
             self.check_settings()
-        if any(name == "sphere" for name, _ in parse_manifold_spec(self.manifold)):
-            # Per-dimension scaling takes unit vectors off the sphere.
-            self.normalization_mapping = {
-                **self.normalization_mapping,
-                "STATE": NormalizationMode.IDENTITY,
-                "ACTION": NormalizationMode.IDENTITY,
+        if self.manifold is not None:
+            self._normalize_for_manifold()
+
+    @property
+    def normalizes_per_factor(self) -> bool:
+        """Whether the state and action are normalized factor by factor: on a product with a sphere factor."""
+        factors = parse_manifold_spec(self.manifold or "euclidean")
+        return len(factors) > 1 and any(name == "sphere" for name, _ in factors)
+
+    def _normalize_for_manifold(self) -> None:
+        """Make the normalization follow the (known) manifold: per-dimension scaling takes unit vectors off the
+        sphere, so LeRobot's normalizer leaves the state and action alone on a manifold with a sphere factor; on
+        a product the Euclidean factors keep their modes in `factor_normalization_mapping`."""
+        if not any(name == "sphere" for name, _ in parse_manifold_spec(self.manifold)):
+            return
+        whole = ("STATE", "ACTION")
+        if self.normalizes_per_factor and self.factor_normalization_mapping is None:
+            self.factor_normalization_mapping = {
+                key: self.normalization_mapping.get(key, NormalizationMode.IDENTITY) for key in whole
             }
+        self.normalization_mapping = {**self.normalization_mapping, **dict.fromkeys(whole, NormalizationMode.IDENTITY)}
+
+    def resolve_manifold(self, dataset_meta: Any = None) -> str:
+        """Set `manifold` from the dataset's declaration where it is None, check it against the declaration
+        otherwise, and make the normalization follow it; returns the manifold.
+
+        dataset_meta: a `LeRobotDatasetMetadata` (or its `features`), or None: then a manifold that is still None
+            becomes "euclidean" and a given one is kept.
+        Raises ValueError (logged, for `lerobot-train`'s terminal) when the state and the action declare different
+        manifolds, or `manifold` differs from the declaration.
+        """
+        with config_errors_logged("RFMPConfig"):
+            declared = _declared_manifolds(dataset_meta)
+            if len(declared) == 2 and not _same_manifold(*declared[ACTION], *declared[OBS_STATE]):
+                raise ValueError(
+                    f"The dataset declares the manifold '{declared[ACTION][0]}' for '{ACTION}' and "
+                    f"'{declared[OBS_STATE][0]}' for '{OBS_STATE}': RFMP needs its state and action on one manifold."
+                )
+            if self.manifold is None:
+                self.manifold = next(iter(declared.values()), ("euclidean", None))[0]
+            for key, (spec, dim) in declared.items():
+                if not _same_manifold(self.manifold, dim, spec, dim):
+                    raise ValueError(
+                        f"The policy's manifold '{self.manifold}' (`--policy.manifold`, or the one a loaded "
+                        f"checkpoint was trained on) differs from the manifold '{spec}' that the dataset declares for "
+                        f"'{key}'. Leave `--policy.manifold` out to take the dataset's."
+                    )
+            self.check_settings()
+        self._normalize_for_manifold()
+        return self.manifold
 
     def check_settings(self) -> None:
         """Raise ValueError naming the first setting that is invalid (the policy checks again before sampling)."""
         check_numeric_settings(dataclass_settings(self), SETTING_INTERVALS)
-        factors = parse_manifold_spec(self.manifold)
-        if any(name == "sphere" for name, _ in factors) and len(factors) > 1:
-            raise ValueError(
-                "Product manifolds with sphere factors need per-factor normalization, which RFMP does not "
-                f"provide yet. Got manifold='{self.manifold}'."
-            )
+        if self.manifold is not None:
+            parse_manifold_spec(self.manifold)
         if self.context_window % self.observation_stride:
             raise ValueError(
                 f"`context_window` ({self.context_window}) must be a multiple of `observation_stride` "
@@ -226,7 +282,8 @@ class RFMPConfig(PreTrainedConfig):
             {name: getattr(self, name) for name in SAMPLING_SETTINGS},
             {name: SETTING_INTERVALS[name] for name in SAMPLING_SETTINGS if name in SETTING_INTERVALS},
         )
-        check_solver(self.ode_solver, is_euclidean(self.manifold), self.manifold)
+        # Before the manifold is known (`resolve_manifold`), only the solver's name can be checked.
+        check_solver(self.ode_solver, self.manifold is None or is_euclidean(self.manifold), self.manifold)
 
     def get_optimizer_preset(self) -> AdamConfig:
         return AdamConfig(
@@ -286,3 +343,24 @@ class RFMPConfig(PreTrainedConfig):
     @property
     def reward_delta_indices(self) -> None:
         return None
+
+
+def _declared_manifolds(dataset_meta: Any) -> dict[str, tuple[str, int]]:
+    """The manifold spec and the dimension of the action and the state where the dataset declares a manifold."""
+    if dataset_meta is None:
+        return {}
+    features = dataset_meta if isinstance(dataset_meta, Mapping) else dataset_meta.features
+    declared = {}
+    for key in (ACTION, OBS_STATE):
+        spec = feature_manifold(features, key)
+        if spec is not None:
+            declared[key] = (spec, tuple(features[key]["shape"])[-1])
+    return declared
+
+
+def _same_manifold(first: str, first_dim: int, second: str, second_dim: int) -> bool:
+    """Whether two specs name the same factors on their features ("sphere" is "sphere:4" on a 4-D feature)."""
+    try:
+        return parse_manifold_spec(first, first_dim) == parse_manifold_spec(second, second_dim)
+    except ValueError:  # a spec that does not fit the other's dimension
+        return False

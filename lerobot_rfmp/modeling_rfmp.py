@@ -54,14 +54,24 @@ class RFMPPolicy(PreTrainedPolicy):
     config_class = RFMPConfig
     name = "rfmp"
 
-    def __init__(self, config: RFMPConfig, dataset_stats: dict[str, dict[str, Tensor]] | None = None, **kwargs):
+    def __init__(
+        self,
+        config: RFMPConfig,
+        dataset_stats: dict[str, dict[str, Tensor]] | None = None,
+        dataset_meta=None,
+        **kwargs,
+    ):
         """
         Args:
             config: Policy configuration class instance.
             dataset_stats: Unused: normalization is done by the processors. Accepted for LeRobot's factory.
-            **kwargs: Further factory arguments (such as `dataset_meta`), unused.
+            dataset_meta: The dataset's metadata (LeRobot's `make_policy` passes it): the manifold comes from its
+                declaration where the config has none, and must agree with it otherwise
+                (`RFMPConfig.resolve_manifold`).
+            **kwargs: Further factory arguments, unused.
         """
         _require_rfmp_config(config)
+        config.resolve_manifold(dataset_meta)
         super().__init__(config)
         config.validate_features()
         self.config = config

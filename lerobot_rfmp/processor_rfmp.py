@@ -1,22 +1,104 @@
-"""Pre- and post-processors of RFMP: LeRobot's default pipelines with RFMP's normalization mapping.
+"""Pre- and post-processors of RFMP: LeRobot's default pipelines, with a per-factor normalization on products.
 
-Euclidean features are min-max normalized to [-1, 1]; sphere features pass through unchanged (see RFMPConfig).
+On "euclidean", "sphere" and products of Euclidean factors the pipelines are LeRobot's defaults with RFMP's
+normalization mapping: Euclidean features min-max normalized to [-1, 1], sphere features unchanged (see RFMPConfig).
+
+On a product with a sphere factor, such as a pose [x, y, z, qw, qx, qy, qz, gripper] on
+"euclidean:3,sphere:4,euclidean:1", LeRobot's normalizer leaves the state and the action whole (IDENTITY in the
+config's `normalization_mapping`) and the next step, `FactorNormalizerProcessorStep`, normalizes their Euclidean
+factors with the modes of `factor_normalization_mapping` (min-max by default) from the dataset statistics of their
+dimensions, leaving the sphere factors exactly as they are; `FactorUnnormalizerProcessorStep` inverts it on the
+action in the postprocessor. Both are registered with LeRobot's `ProcessorStepRegistry` (importing `lerobot_rfmp`
+registers them), so the saved pipelines load back with `make_pre_post_processors(config, pretrained_path=...)`,
+`lerobot-eval` and `lerobot-train --resume`. LeRobot's own normalizer stays in the pipeline for the other features
+and for the overrides `lerobot-train` gives it when it starts from a checkpoint; those do not reach the per-factor
+steps, which keep the statistics they were saved with (also when fine-tuning a checkpoint on another dataset).
 """
 
+from dataclasses import dataclass
 from typing import Any
 
 import torch
-from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
+from lerobot.configs import FeatureType
+from lerobot.processor import (
+    NormalizerProcessorStep,
+    PolicyAction,
+    PolicyProcessorPipeline,
+    ProcessorStepRegistry,
+    UnnormalizerProcessorStep,
+    make_default_policy_processor_steps,
+    make_default_pre_post_processors,
+    make_policy_processor_pipelines,
+)
+from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor
 
 from .configuration_rfmp import RFMPConfig
+from .geometry.manifolds import factor_slices
+
+
+@dataclass
+class _PerFactorMixin:
+    """LeRobot's (un)normalization applied to the Euclidean factors of `manifold` only: every sphere factor passes
+    through unchanged (the same tensor values, bit for bit)."""
+
+    manifold: str = "euclidean"
+
+    def _apply_transform(self, tensor: Tensor, key: str, feature_type: FeatureType, *, inverse: bool = False):
+        transformed = super()._apply_transform(tensor, key, feature_type, inverse=inverse)
+        if transformed is tensor:  # IDENTITY, or no statistics for the feature
+            return tensor
+        factors = factor_slices(self.manifold, tensor.shape[-1])
+        return torch.cat(
+            [(transformed if name == "euclidean" else tensor)[..., part] for name, part in factors], dim=-1
+        )
+
+    def get_config(self) -> dict[str, Any]:
+        return {**super().get_config(), "manifold": self.manifold}
+
+
+@dataclass
+@ProcessorStepRegistry.register(name="rfmp_factor_normalizer_processor")
+class FactorNormalizerProcessorStep(_PerFactorMixin, NormalizerProcessorStep):
+    """Normalizes the Euclidean factors of the product features (state and action); sphere factors unchanged."""
+
+
+@dataclass
+@ProcessorStepRegistry.register(name="rfmp_factor_unnormalizer_processor")
+class FactorUnnormalizerProcessorStep(_PerFactorMixin, UnnormalizerProcessorStep):
+    """Inverts `FactorNormalizerProcessorStep` on the action; sphere factors unchanged."""
 
 
 def make_rfmp_pre_post_processors(
     config: RFMPConfig,
     dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
+    dataset_meta: Any = None,
 ) -> tuple[
     PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
     PolicyProcessorPipeline[PolicyAction, PolicyAction],
 ]:
-    """Rename -> add batch dim -> device -> normalize; post: unnormalize -> cpu."""
-    return make_default_pre_post_processors(config, dataset_stats)
+    """Rename -> add batch dim -> device -> normalize (-> per-factor normalize); post: (per-factor unnormalize ->)
+    unnormalize -> cpu.
+
+    The config's manifold is resolved first (`RFMPConfig.resolve_manifold`, with `dataset_meta` where given), so
+    that the normalization follows it; a policy built before resolves it the same way.
+    """
+    config.resolve_manifold(dataset_meta)
+    if not config.normalizes_per_factor:
+        return make_default_pre_post_processors(config, dataset_stats)
+    s = make_default_policy_processor_steps(config, dataset_stats)
+    norm_map = {FeatureType(name): mode for name, mode in config.factor_normalization_mapping.items()}
+    features = {**config.input_features, **config.output_features}
+    normalize = FactorNormalizerProcessorStep(
+        features={key: features[key] for key in (OBS_STATE, ACTION) if key in features},
+        norm_map=norm_map,
+        stats=dataset_stats,
+        manifold=config.manifold,
+    )
+    unnormalize = FactorUnnormalizerProcessorStep(
+        features={ACTION: features[ACTION]}, norm_map=norm_map, stats=dataset_stats, manifold=config.manifold
+    )
+    return make_policy_processor_pipelines(
+        input_steps=[s.rename_observations, s.add_batch_dim, s.to_device, s.normalize, normalize],
+        output_steps=[unnormalize, s.unnormalize, s.to_cpu],
+    )

@@ -61,7 +61,6 @@ def training_batch(config: RFMPConfig, batch_size=4, seed=0) -> dict[str, torch.
         ({"context_window": 50, "observation_stride": 3}, "must be a multiple of `observation_stride`"),
         ({"ema_decay": 1.0}, "`ema_decay` must be in"),
         ({"sampling_temperature": -0.1}, "`sampling_temperature` must be >= 0"),
-        ({"manifold": "euclidean:3,sphere:4"}, "per-factor normalization"),
     ],
 )
 def test_config_errors(kwargs, message):

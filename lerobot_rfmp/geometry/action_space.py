@@ -17,7 +17,7 @@ from .ode_solvers import FIXED_STEP_SOLVERS, ODE_SOLVERS, GridVectorField, check
 
 
 class ActionSpace:
-    """The (product) manifold of actions chunks are sampled on, with its base distribution and geodesic path.
+    """The (product) manifold that action chunks are sampled on, with its base distribution and geodesic path.
 
     Attributes:
         spec: The manifold spec, e.g. "euclidean", "sphere" or "euclidean:3,sphere:4,euclidean:1".
