@@ -134,6 +134,7 @@ class RFMPPolicy(PreTrainedPolicy):
         self._check_present(batch, (*self.model.observation_keys, ACTION), "batch")
         for key in (ACTION, *([OBS_STATE] if self.model.uses_state else [])):
             self._check_on_manifold(key, batch[key])
+        self._check_hemisphere_continuity(batch)
         for key in self.config.image_features:
             self._check_image(key, batch[key], leading_dims=2)
         loss = self.model.compute_loss(batch, generator=self._training_generator(batch[ACTION].device))
@@ -248,6 +249,29 @@ class RFMPPolicy(PreTrainedPolicy):
         ok, reason = self.model.action_space.check_point(value, self.config.manifold_atol)
         if not ok:
             raise ValueError(f"'{key}' is not on the manifold '{self.config.manifold}': {reason}.")
+
+    def _check_hemisphere_continuity(self, batch: dict[str, Tensor]) -> None:
+        """Refuse training windows whose unit quaternions change sign from one frame to the next.
+
+        The action window holds consecutive frames; the state window is checked where its frames are consecutive
+        too (`observation_stride` 1: farther apart, a large rotation may give a negative dot product).
+        """
+        action_space = self.model.action_space
+        if not action_space.quaternion_slices:
+            return
+        keys = [ACTION] + ([OBS_STATE] if self.model.uses_state and self.config.observation_stride == 1 else [])
+        for key in keys:
+            flips = action_space.hemisphere_flips(batch[key], batch[f"{key}_is_pad"])
+            if flips.any():
+                row = int(flips.nonzero()[0, 0])
+                episodes = batch.get("episode_index")
+                where = f"episode {int(episodes.flatten()[row])}" if episodes is not None else f"batch row {row}"
+                raise ValueError(
+                    f"The unit quaternions of '{key}' change sign between consecutive frames in {where} (dot product "
+                    "< 0): q and -q are the same orientation, but the flow would learn a half turn of S^3 there. "
+                    "Choose each quaternion's hemisphere continuously in the data: negate q_k where its dot product "
+                    "with q_{k-1} is negative (`lerobot_rfmp.quaternions.continuous_hemisphere`)."
+                )
 
     def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):
         """The Hub model card of this policy (`lerobot_rfmp.hub.model_card`); LeRobot's push calls it."""

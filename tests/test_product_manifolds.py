@@ -1,7 +1,7 @@
 """RFMP on products with sphere factors (poses [x, y, z, qw, qx, qy, qz, gripper] on R^3 x S^3 x R) and on S^3.
 
-The geometry factor by factor in float64, the per-factor normalization, the manifold from the dataset's metadata
-and the policy (EMA, checkpoints, every solver, sampling temperature).
+The geometry factor by factor in float64, the per-factor normalization, the quaternion sign check, the manifold
+from the dataset's metadata and the policy (EMA, checkpoints, every solver, sampling temperature).
 """
 
 import logging
@@ -25,6 +25,7 @@ from lerobot_rfmp.processor_rfmp import (
     FactorUnnormalizerProcessorStep,
     make_rfmp_pre_post_processors,
 )
+from lerobot_rfmp.quaternions import continuous_hemisphere
 
 POSE = "euclidean:3,sphere:4,euclidean:1"
 SPACES = [(POSE, 8), ("sphere", 4)]  # a pose, and a unit quaternion alone
@@ -145,6 +146,9 @@ def test_the_action_space_allows_dopri5_on_euclidean_spaces_only():
             space.check_solver(method)
         with pytest.raises(ValueError, match=f"'dopri5' solver only integrates on Euclidean.*'{spec}'"):
             space.check_solver("dopri5")
+    assert ActionSpace(POSE, 8).quaternion_slices == (slice(3, 7),)
+    assert ActionSpace("sphere", 4).quaternion_slices == (slice(0, 4),)
+    assert ActionSpace("sphere", 3).quaternion_slices == ()
 
 
 # Per-factor normalization.
@@ -188,6 +192,28 @@ def test_manifolds_without_a_sphere_factor_in_a_product_keep_lerobot_s_default_p
     names = [step._registry_name for step in (*preprocessor.steps, *postprocessor.steps)]
     assert not any(name.startswith("rfmp_") for name in names)
     assert "normalizer_processor" in names and "unnormalizer_processor" in names
+
+
+# The quaternion sign check.
+
+
+@pytest.mark.parametrize("spec,dim", SPACES)
+def test_a_quaternion_sign_flip_in_a_training_window_names_the_episode(spec, dim):
+    policy = RFMPPolicy(config_on(spec, dim))
+    batch = smooth_windows(policy.config)
+    policy.forward(batch)  # continuous: accepted
+    quaternion = slice(3, 7) if spec == POSE else slice(0, 4)
+    flipped = {key: value.clone() for key, value in batch.items()}
+    flipped[ACTION][2, 5:, quaternion] *= -1  # the same orientations, the other hemisphere from frame 5 on
+    with pytest.raises(ValueError, match=r"'action' change sign .* in episode 7 .*continuous_hemisphere"):
+        policy.forward(flipped)
+    # The fix the message gives makes the window acceptable again.
+    flipped[ACTION][..., quaternion] = torch.from_numpy(continuous_hemisphere(flipped[ACTION][..., quaternion].numpy()))
+    policy.forward(flipped)
+    # A flip between padded frames is not data.
+    flipped[ACTION][1, -1, quaternion] *= -1
+    flipped[f"{ACTION}_is_pad"][1, -1] = True
+    policy.forward(flipped)
 
 
 # The manifold from the dataset's metadata.

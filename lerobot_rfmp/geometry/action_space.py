@@ -15,6 +15,9 @@ from .geodesic_path import GeodesicProbabilityPath
 from .manifolds import check_point_on_manifold, factor_slices, is_euclidean, make_manifold
 from .ode_solvers import FIXED_STEP_SOLVERS, ODE_SOLVERS, GridVectorField, check_solver, sample_flow
 
+QUATERNION_SIZE = 4
+"""A sphere factor of this many ambient dimensions (S^3) holds unit quaternions, where q and -q are one rotation."""
+
 
 class ActionSpace:
     """The (product) manifold that action chunks are sampled on, with its base distribution and geodesic path.
@@ -40,6 +43,9 @@ class ActionSpace:
         self.path = GeodesicProbabilityPath(self.manifold)
         self.base_distribution = ManifoldBaseDistribution(spec, dim, euclidean_sigma, sphere_sigma)
         self.solvers = ODE_SOLVERS if self.is_euclidean else FIXED_STEP_SOLVERS
+        self.quaternion_slices = tuple(
+            part for name, part in self.factors if name == "sphere" and part.stop - part.start == QUATERNION_SIZE
+        )
 
     @classmethod
     def from_config(cls, config) -> "ActionSpace":
@@ -56,6 +62,22 @@ class ActionSpace:
         """``(ok, reason)``: every entry of `x` (..., dim) is finite and every sphere part has unit norm within
         `atol` (`check_point_on_manifold`)."""
         return check_point_on_manifold(x, self.spec, atol)
+
+    def hemisphere_flips(self, frames: torch.Tensor, is_pad: torch.Tensor) -> torch.Tensor:
+        """Which windows (B,) of frames (B, L, dim) change the sign of a quaternion factor between consecutive
+        frames (dot product < 0), among the frames that are not padding (`is_pad`, (B, L)).
+
+        q and -q are the same orientation, but the geodesic between them is a half turn of S^3: a sign flip in the
+        data looks like the fastest motion of the demonstration. All False where there is no quaternion factor.
+        """
+        flips = torch.zeros(frames.shape[0], dtype=torch.bool, device=frames.device)
+        if not self.quaternion_slices or frames.shape[1] < 2:
+            return flips
+        both_real = ~(is_pad[:, 1:] | is_pad[:, :-1])
+        for part in self.quaternion_slices:
+            q = frames[..., part]
+            flips |= (((q[:, 1:] * q[:, :-1]).sum(dim=-1) < 0) & both_real).any(dim=1)
+        return flips
 
     def sample_flow(
         self,
