@@ -1,7 +1,7 @@
 """RFMP on products with sphere factors (poses [x, y, z, qw, qx, qy, qz, gripper] on R^3 x S^3 x R) and on S^3.
 
 The geometry factor by factor in float64, the per-factor normalization, the quaternion sign check, the manifold
-from the dataset's metadata and the policy (EMA, checkpoints, every solver, sampling temperature).
+from the dataset's metadata, the policy (EMA, checkpoints, every solver, sampling temperature) and its model card.
 """
 
 import logging
@@ -298,3 +298,12 @@ def test_policy_trains_with_ema_round_trips_a_checkpoint_and_acts_on_its_manifol
     loaded.reset()
     with pytest.raises(ValueError, match="'dopri5' solver only integrates on Euclidean"):
         loaded.select_action({OBS_STATE: states[:, 0]})
+
+
+def test_the_model_card_describes_a_pose_space_as_position_and_orientation():
+    from lerobot_rfmp.hub.model_card import _manifold_description
+
+    description = _manifold_description(config_on(POSE))
+    assert description.startswith("position/orientation space R^3 x S^3 x R^1")
+    assert "position in R^3" in description and "unit quaternion" in description
+    assert _manifold_description(config_on("euclidean:2,sphere:3", 5)) == "product manifold R^2 x S^2"
