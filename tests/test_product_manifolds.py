@@ -1,14 +1,17 @@
 """RFMP on products with sphere factors (poses [x, y, z, qw, qx, qy, qz, gripper] on R^3 x S^3 x R) and on S^3.
 
 The geometry factor by factor in float64, the per-factor normalization, the quaternion sign check, the manifold
-from the dataset's metadata, the policy (EMA, checkpoints, every solver, sampling temperature) and its model card.
+from the dataset's metadata, the policy (EMA, checkpoints, every solver, sampling temperature) and one real
+`lerobot-train` and `lerobot-eval` run on poses.
 """
 
+import json
 import logging
 
 import numpy as np
 import pytest
 import torch
+from commands import BIN, run
 from lerobot.configs import NormalizationMode
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.policies.factory import make_pre_post_processors
@@ -307,3 +310,61 @@ def test_the_model_card_describes_a_pose_space_as_position_and_orientation():
     assert description.startswith("position/orientation space R^3 x S^3 x R^1")
     assert "position in R^3" in description and "unit quaternion" in description
     assert _manifold_description(config_on("euclidean:2,sphere:3", 5)) == "product manifold R^2 x S^2"
+
+
+# One real run through LeRobot's command lines.
+
+
+def write_pose_dataset(root, episodes: int = 3, every: int = 2):
+    """A LeRobotDataset of LASA Sshape poses written with LeRobot's own API, the manifold in its metadata."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_rfmp.lasa import load_demonstrations
+
+    demos = load_demonstrations("Sshape", "pose")
+    names = ["x", "y", "z", "qw", "qx", "qy", "qz", "gripper"]
+    vector = with_manifold({"dtype": "float32", "shape": (8,), "names": names}, POSE)
+    dataset = LeRobotDataset.create(
+        "local/sshape_poses", fps=demos.fps, features={OBS_STATE: vector, ACTION: vector}, root=root, use_videos=False
+    )
+    try:
+        for states in demos.positions[:episodes, ::every].astype(np.float32):
+            for state, action in zip(states, np.concatenate([states[1:], states[-1:]]), strict=True):
+                dataset.add_frame({OBS_STATE: state, ACTION: action, "task": demos.task})
+            dataset.save_episode()
+    finally:
+        dataset.finalize()
+    return root, demos.positions[0, 0].copy()
+
+
+@pytest.mark.slow
+def test_lerobot_train_then_lerobot_eval_on_poses(tmp_path):
+    root, start = write_pose_dataset(tmp_path / "dataset")
+    train_dir = tmp_path / "train"
+    run(
+        BIN / "lerobot-train",
+        *("--policy.type=rfmp", f"--policy.manifold={POSE}", "--policy.device=cpu", "--policy.push_to_hub=false"),
+        *("--dataset.repo_id=local/sshape_poses", f"--dataset.root={root}", f"--output_dir={train_dir}"),
+        *("--steps=30", "--batch_size=4", "--save_freq=30", "--log_freq=10", "--env_eval_freq=0"),
+        *("--num_workers=0", "--wandb.enable=false"),
+    )
+    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
+    saved = json.loads((checkpoint / "config.json").read_text())
+    assert saved["manifold"] == POSE and saved["factor_normalization_mapping"]["ACTION"] == "MIN_MAX"
+
+    policy = RFMPPolicy.from_pretrained(checkpoint).eval()
+    preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
+    assert isinstance(postprocessor.steps[0], FactorUnnormalizerProcessorStep)
+    state = torch.as_tensor(start, dtype=torch.float32).unsqueeze(0)
+    for _ in range(6):
+        state = postprocessor(policy.select_action(preprocessor({OBS_STATE: state})))
+        torch.testing.assert_close(state[:, 3:7].norm(dim=-1), torch.ones(1), atol=1e-5, rtol=0)
+
+    eval_dir = tmp_path / "eval"
+    run(
+        BIN / "lerobot-eval",
+        *(f"--policy.path={checkpoint}", "--policy.device=cpu", f"--output_dir={eval_dir}"),
+        *("--env.type=lasa", "--env.manifold=pose", "--env.episode_length=20"),
+        *("--eval.n_episodes=1", "--eval.batch_size=1", "--eval.use_async_envs=false"),
+    )
+    assert json.loads((eval_dir / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
