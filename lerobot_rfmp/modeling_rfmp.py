@@ -426,9 +426,6 @@ class RFMPModel(nn.Module):
         return self.action_space.sample_flow(
             lambda times: self.vector_field.condition_on(embedding, times),
             x0,
-            cfg.ode_solver,
-            cfg.ode_steps,
-            cfg.ode_atol,
-            cfg.ode_rtol,
+            cfg,
             return_trajectory,
         )

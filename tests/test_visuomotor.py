@@ -203,7 +203,9 @@ def test_strided_windows_train_on_the_chunks_of_their_references():
     policy = RFMPPolicy(config)
     batch = visuomotor_batch(config)
     targets = []
-    policy.model.action_space.path.sample_location_and_conditional_flow = lambda x0, x1, t: targets.append(x1) or (x0, x0)
+    policy.model.action_space.path.sample_location_and_conditional_flow = lambda x0, x1, t: (
+        targets.append(x1) or (x0, x0)
+    )
     policy.forward(batch)
     chunks = targets[0].view(2, 4, config.samples_per_reference, config.horizon, 3)[:, :, 0]
     for j in range(4):

@@ -83,14 +83,13 @@ class ActionSpace:
         self,
         prepare_field: Callable[[tuple[float, ...]], GridVectorField],
         x0: torch.Tensor,
-        method: str,
-        num_steps: int,
-        atol: float,
-        rtol: float,
+        settings,
         return_trajectory: bool = False,
     ) -> torch.Tensor:
-        """Integrate a learned field from base samples x0 on this manifold (`ode_solvers.sample_flow`)."""
-        return sample_flow(prepare_field, x0, self.manifold, method, num_steps, atol, rtol, return_trajectory)
+        """Integrate a learned field from base samples x0 on this manifold (`ode_solvers.sample_flow`) with the
+        solver settings `ode_solver`, `ode_steps`, `ode_atol` and `ode_rtol` of `settings` (an `RFMPConfig`)."""
+        solver = (settings.ode_solver, settings.ode_steps, settings.ode_atol, settings.ode_rtol)
+        return sample_flow(prepare_field, x0, self.manifold, *solver, return_trajectory)
 
     def __repr__(self) -> str:
         return f"ActionSpace({self.spec!r}, dim={self.dim})"
