@@ -1,5 +1,6 @@
 """Configuration of the Riemannian Flow Matching Policy (Braun et al., IROS 2024)."""
 
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -20,6 +21,8 @@ from .validation import (
     config_errors_logged,
     dataclass_settings,
 )
+
+_LOGGER = logging.getLogger(__name__)
 
 # The fields a built policy reads at every replan, so they may change after it is built; the others are fixed then.
 SAMPLING_SETTINGS = ("sampling_temperature", "ode_solver", "ode_steps", "ode_atol", "ode_rtol", "manifold_atol")
@@ -242,6 +245,13 @@ class RFMPConfig(PreTrainedConfig):
                     f"'{declared[OBS_STATE][0]}' for '{OBS_STATE}': RFMP needs its state and action on one manifold."
                 )
             if self.manifold is None:
+                if not declared and dataset_meta is not None:
+                    _LOGGER.warning(
+                        "The dataset declares no manifold for '%s' (features[key]['info']['manifold'] in "
+                        "meta/info.json): RFMP treats it as Euclidean. Pass --policy.manifold=sphere, or a product such "
+                        "as euclidean:3,sphere:4,euclidean:1, if it is not.",
+                        ACTION,
+                    )
                 self.manifold = next(iter(declared.values()), ("euclidean", None))[0]
             for key, (spec, dim) in declared.items():
                 if not _same_manifold(self.manifold, dim, spec, dim):

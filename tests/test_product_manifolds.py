@@ -248,6 +248,13 @@ def test_no_dataset_metadata_gives_euclidean():
     assert RFMPConfig().manifold is None  # until a policy or the processors are built
 
 
+def test_a_dataset_that_declares_no_manifold_trains_euclidean_and_says_so(caplog):
+    with caplog.at_level(logging.WARNING):
+        policy = RFMPPolicy(config_on(None), dataset_meta=dataset_features(None))
+    assert policy.config.manifold == "euclidean"
+    assert "declares no manifold for 'action'" in caplog.text and "--policy.manifold=sphere" in caplog.text
+
+
 @pytest.mark.parametrize(
     "config_spec,declared,names",
     [
@@ -310,6 +317,14 @@ def test_the_model_card_describes_a_pose_space_as_position_and_orientation():
     assert description.startswith("position/orientation space R^3 x S^3 x R^1")
     assert "position in R^3" in description and "unit quaternion" in description
     assert _manifold_description(config_on("euclidean:2,sphere:3", 5)) == "product manifold R^2 x S^2"
+
+
+def test_the_model_card_names_the_per_factor_normalization_and_the_manifold_flag():
+    from lerobot_rfmp.hub.model_card import policy_model_card
+
+    card = str(policy_model_card(RFMPPolicy(config_on(POSE)), "local/sshape_poses"))
+    assert "| `action` | output | `(8,)` | MIN_MAX on the Euclidean factors, none on the sphere factors |" in card
+    assert f"--policy.manifold={POSE} " in card
 
 
 # One real run through LeRobot's command lines.

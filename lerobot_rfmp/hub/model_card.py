@@ -60,6 +60,15 @@ def _plugin_version() -> str | None:
         return None
 
 
+def _normalization(config: RFMPConfig, feature_type: str) -> str:
+    """The normalization of a feature type; on a product with a sphere factor, that of its Euclidean factors."""
+    per_factor = config.factor_normalization_mapping if config.normalizes_per_factor else None
+    if per_factor and feature_type in per_factor:
+        return f"{per_factor[feature_type].value} on the Euclidean factors, none on the sphere factors"
+    mode = config.normalization_mapping.get(feature_type)
+    return mode.value if mode is not None else "-"
+
+
 def _table(rows: list[tuple[str, Any]]) -> str:
     lines = ["| Setting | Value |", "| --- | --- |"]
     lines += [f"| {name} | {value} |" for name, value in rows if value is not None]
@@ -136,9 +145,8 @@ def policy_model_card(
     feature_rows = ["| Feature | Role | Shape | Normalization |", "| --- | --- | --- | --- |"]
     for role, features in (("input", config.input_features), ("output", config.output_features)):
         for name, feature in features.items():
-            mode = config.normalization_mapping.get(feature.type.value)
             feature_rows.append(
-                f"| `{name}` | {role} | `{tuple(feature.shape)}` | {mode.value if mode is not None else '-'} |"
+                f"| `{name}` | {role} | `{tuple(feature.shape)}` | {_normalization(config, feature.type.value)} |"
             )
     sections += ["## Inputs and outputs", "\n".join(feature_rows)]
 
@@ -233,7 +241,7 @@ def policy_model_card(
         (
             "```bash\n"
             f"lerobot-rfmp-convert-lasa --shape {shape} --manifold {manifold} --root data/lasa --no-images\n"
-            f"lerobot-train --policy.type=rfmp --policy.manifold={manifold} --dataset.repo_id=local/lasa_{shape.lower()}_"
+            f"lerobot-train --policy.type=rfmp --policy.manifold={config.manifold} --dataset.repo_id=local/lasa_{shape.lower()}_"
             f"{manifold} --dataset.root=data/lasa --policy.repo_id=${{HF_USER}}/<policy_repo_id> --output_dir=outputs/train/rfmp\n"
             "```"
         ),
