@@ -22,15 +22,25 @@ def test_runs_are_named_checkpoint_shape_and_manifold(tmp_path):
         parse_run("S S^2=ckpt")
 
 
+def test_a_comparison_needs_at_least_one_draw(tmp_path):
+    with pytest.raises(ValueError, match="at least 1. Got 0"):
+        compare({"S S^2": (tmp_path / "ckpt", "Sshape", "sphere")}, draws=0)
+
+
 @pytest.mark.slow
 def test_the_comparison_measures_both_variants_on_the_manifold(rfmp_checkpoint, tmp_path):
     checkpoint = rfmp_checkpoint("sphere")
     variants = {k: VARIANTS[k] for k in (BEFORE, DEFAULT)}
     runs = {"S S^2": (checkpoint, "Sshape", "sphere")}
-    rows = compare(runs, temperatures=(0.25,), variants=variants, num_starts=2)
+    rows = compare(runs, temperatures=(0.25,), variants=variants, num_starts=2, draws=2)
     assert [r["variant"] for r in rows] == list(variants)
     for row in rows:
         assert len(row["paths"]) == 2 and row["largest_norm_deviation"] < 1e-5
+        # The draws roll out from the same starts with other noise; the row's means are over both.
+        draws = row["per_draw"]
+        assert len(draws) == 2 and row["dtwd_mean"] == pytest.approx(
+            (draws[0]["dtwd_mean"] + draws[1]["dtwd_mean"]) / 2
+        )
         assert row["jerk_ratio_mean"] > 0 and 0 <= row["pc_success"] <= 100
     timing = time_replans(checkpoint, "Sshape", "sphere", repeats=3)
     assert timing["plain_ms"] > 0 and timing["continued_ms"] > 0

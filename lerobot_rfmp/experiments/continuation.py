@@ -31,6 +31,13 @@ VARIANTS = {
         "blend + cubic refit": {"smoothing_past_steps": 2, "smoothing_jerk_weight": 0.0, "start_from_state": False},
         "blend + refit with the jerk penalty": {"start_from_state": False},
         "one base sample per episode": {"episode_base_sample": True, "start_from_state": True},
+        # Lighter refits: the trade of jerk for DTWD between the default and no continuation.
+        "lighter jerk penalty (weight 30)": {"smoothing_jerk_weight": 30.0, "start_from_state": True},
+        "lighter jerk penalty, no blend (weight 30, schedule zeros)": {
+            "smoothing_jerk_weight": 30.0,
+            "continuation_schedule": "zeros",
+            "start_from_state": True,
+        },
         "default (blend + refit with the jerk penalty + start from the state)": {"start_from_state": True},
     }.items()
 }
@@ -43,9 +50,16 @@ def compare(
     temperatures=TEMPERATURES,
     variants=VARIANTS,
     num_starts: int | None = None,
+    draws: int = 1,
 ) -> list[dict]:
     """One row per (run, temperature, variant): the rollouts' statistics from the first `num_starts`
-    demonstration starts (None: every one)."""
+    demonstration starts (None: every one), over `draws` rollouts from each start.
+
+    Draw k rolls out from start i with seed k n + i (n: the number of demonstrations, so the same start with other
+    noise); draw 0 is seed i. "per_draw" has each draw's success, mean DTWD and mean jerk ratio; "paths" are draw 0's.
+    """
+    if draws < 1:
+        raise ValueError(f"The number of draws must be at least 1. Got {draws}.")
     from ..lasa import load_demonstrations
     from ..rollouts import load_policy
     from .evaluation import evaluate_rollouts
@@ -53,13 +67,14 @@ def compare(
     rows = []
     for name, (checkpoint, shape, manifold) in runs.items():
         demonstrations = load_demonstrations(shape, manifold)
-        starts = {"demo": list(range(num_starts or demonstrations.n_demos))}
+        count = demonstrations.n_demos
+        seeds = [[k * count + i for i in range(num_starts or count)] for k in range(draws)]
         for temperature in temperatures:
             for variant, overrides in variants.items():
                 loaded = load_policy(checkpoint, overrides={**overrides, "sampling_temperature": temperature})
                 tic = time.perf_counter()
-                evaluated = evaluate_rollouts(loaded, demonstrations, starts)["demo"]
-                metrics = evaluated["metrics"]
+                evaluated = [evaluate_rollouts(loaded, demonstrations, {"demo": s})["demo"] for s in seeds]
+                metrics = [m for draw in evaluated for m in draw["metrics"]]
                 rows.append(
                     {
                         "run": name,
@@ -68,19 +83,29 @@ def compare(
                         "temperature": temperature,
                         "variant": variant,
                         "overrides": overrides,
-                        "pc_success": 100 * float(np.mean(evaluated["is_success"])),
-                        "dtwd_mean": float(np.mean([m["dtwd"] for m in metrics])),
-                        "jerk_ratio_mean": float(np.mean([m["jerk_ratio"] for m in metrics])),
+                        "pc_success": 100 * float(np.mean([s for draw in evaluated for s in draw["is_success"]])),
+                        **_means(metrics),
                         "jerk_ratio_max": float(np.max([m["jerk_ratio"] for m in metrics])),
                         "ldlj_mean": float(np.mean([m["ldlj"] for m in metrics])),
                         "largest_norm_deviation": float(max(m["largest_norm_deviation"] for m in metrics)),
-                        "select_action_ms_mean": evaluated["select_action_ms_mean"],
-                        "paths": evaluated["paths"],
+                        "per_draw": [
+                            {"pc_success": 100 * float(np.mean(draw["is_success"])), **_means(draw["metrics"])}
+                            for draw in evaluated
+                        ],
+                        "select_action_ms_mean": float(np.mean([d["select_action_ms_mean"] for d in evaluated])),
+                        "paths": evaluated[0]["paths"],
                         "wall_s": time.perf_counter() - tic,
                     }
                 )
                 print(table_line(rows[-1]), flush=True)
     return rows
+
+
+def _means(metrics: list[dict]) -> dict[str, float]:
+    return {
+        "dtwd_mean": float(np.mean([m["dtwd"] for m in metrics])),
+        "jerk_ratio_mean": float(np.mean([m["jerk_ratio"] for m in metrics])),
+    }
 
 
 def time_replans(checkpoint: Path, shape: str, manifold: str, repeats: int = 200) -> dict[str, float]:
@@ -166,13 +191,14 @@ def main() -> None:
     parser.add_argument(
         "--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS), help="the options compared (all)"
     )
+    parser.add_argument("--draws", type=int, default=1, help="rollouts from each start, with other seeds (1)")
     parser.add_argument("--output", type=Path, required=True, help="the JSON file of the rows")
     parser.add_argument("--figure", type=Path, help="a PNG of the rollouts before and after (R^2 and S^2 runs)")
     args = parser.parse_args()
     print(TABLE_HEADER, flush=True)
     runs = dict(args.run)
     variants = {name: VARIANTS[name] for name in args.variants}
-    rows = compare(runs, args.temperatures, variants)
+    rows = compare(runs, args.temperatures, variants, draws=args.draws)
     timings = {name: time_replans(*run) for name, run in runs.items()}
     print("\nOne replan at batch size 1, median ms (plain / continued):")
     for name, timing in timings.items():
