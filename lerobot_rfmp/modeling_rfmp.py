@@ -46,7 +46,7 @@ STRUCTURAL_SETTINGS = (
 _RANK_SEED_STRIDE = 0x9E3779B97F4A7C15
 # Rows between the new chunk's and the left-over's in LeRobot's RTC engine (`predict_action_chunk`).
 RTC_LEFT_OVER_OFFSET = 1
-# The most rows of the old plan that the refit continues when every point it continues is the old plan's.
+# The most rows of the old plan that the refit continues under RTC at delays longer than `smoothing_past_steps`.
 RTC_PLAN_POINTS = 2
 # True while `RFMPPolicy.from_pretrained` builds a policy: its weights then come from the checkpoint, so the
 # training-time `pretrained_backbone_weights` file is not read (it need not exist where the checkpoint is loaded).
@@ -275,10 +275,13 @@ class RFMPPolicy(PreTrainedPolicy):
             # while it is computed. Only the last `smoothing_past_steps`: more would leave the fit no freedom to
             # follow the new chunk (a cubic through four pinned rows is their extrapolation).
             past_steps, jerk_weight = cfg.smoothing_past_steps, cfg.smoothing_jerk_weight
-            if pinned >= past_steps:
-                # Under RTC with a delay this long every known point is the old plan: a fit through more of it than
-                # RTC_PLAN_POINTS, or with the jerk penalty, followed the old plan's extrapolation over the few rows
-                # left and diverged at delays of 4 to 6 of 8 (measured through lerobot-rollout).
+            if delay > past_steps:
+                # Under RTC with a delay this long the known points are the old plan, planned before the last
+                # observation's effect: a fit through more of it than RTC_PLAN_POINTS, or with the jerk penalty,
+                # followed the old plan's extrapolation and diverged at delays of 4 to 6 of 8, also where a short
+                # left-over pins fewer rows (measured through lerobot-rollout and `experiments.rtc_emulation`). Up
+                # to a delay of `smoothing_past_steps` the penalty is stable and keeps the switch smooth: without it
+                # each switch kinked the motion.
                 past_steps, jerk_weight = min(past_steps, RTC_PLAN_POINTS), 0.0
             past = [*executed, *(left_over[:, :pinned].unbind(1) if pinned else ())]
             past = past[-past_steps:] if past_steps else []

@@ -152,6 +152,24 @@ def test_a_continued_chunk_follows_the_left_over_over_the_delay_and_stays_on_the
     assert torch.equal(chunk[0, 1:delay], left_over[0, : max(0, delay - 1)]) and on_manifold(spec, chunk)
 
 
+@pytest.mark.parametrize("delay,rows,penalized", [(2, 6, True), (3, 6, True), (4, 6, False), (5, 2, False)])
+def test_under_rtc_the_refit_keeps_the_jerk_penalty_up_to_a_delay_of_smoothing_past_steps(delay, rows, penalized):
+    """Up to that delay the penalty smooths the switch; beyond it the refit continues RTC_PLAN_POINTS rows of the
+    old plan without it (with it the motion diverged), also when the left-over is too short to cover the delay."""
+    generator = torch.Generator().manual_seed(3)
+    left_over = random_points("euclidean", 2, 1, rows, generator=generator, dtype=torch.float32)
+    chunks = []
+    for jerk_weight in (0.0, 300.0):
+        torch.manual_seed(0)
+        policy = RFMPPolicy(config_on("euclidean", 2, smoothing_past_steps=3, smoothing_jerk_weight=jerk_weight))
+        torch.manual_seed(1)
+        batch = observation("euclidean", 2, 1)
+        chunks.append(policy.eval().predict_action_chunk(batch, inference_delay=delay, prev_chunk_left_over=left_over))
+    executed = min(delay, rows + 1)  # the rows executed during inference
+    assert torch.equal(chunks[0][:, 1:executed], chunks[1][:, 1:executed])
+    assert torch.allclose(chunks[0], chunks[1]) != penalized
+
+
 def test_the_soft_mask_pulls_the_new_chunk_toward_the_left_over():
     """With the smoothing off, rows move toward the left-over by the schedule: all of it with "ones", none of it
     beyond the delay with "zeros"."""
