@@ -301,9 +301,7 @@ def rollout_metrics(
     coordinates of `normalized_coordinates`, like DTWD: on "orientation" and "pose" that is the Euclidean embedding
     (the quaternion as a vector of R^4, after `continuous_quaternions`), not the manifold's own derivatives.
     """
-    rollout = _as_points(rollout, "rollout", min_length=4)
-    low, high = demonstration_bounds(demonstrations)
-    normalized = normalized_coordinates(continuous_quaternions(rollout, manifold), manifold, low, high)
+    normalized = _jerk_coordinates(rollout, demonstrations, manifold)
     jerk = mean_squared_jerk(normalized, dt)
     return {
         "dtwd": dtw_to_demonstration(rollout, demonstrations, demo_index, manifold),
@@ -313,3 +311,16 @@ def rollout_metrics(
         "fraction_on_manifold": fraction_on_manifold(actions, manifold),
         "largest_norm_deviation": largest_norm_deviation(actions, manifold),
     }
+
+
+def jerk_ratio(rollout: np.ndarray, demonstrations: np.ndarray, manifold: str, dt: float) -> float:
+    """`rollout_metrics`' "jerk_ratio" alone: the rollout's mean squared jerk over the demonstrations' own."""
+    jerk = mean_squared_jerk(_jerk_coordinates(rollout, demonstrations, manifold), dt)
+    return jerk / demonstration_jerk(demonstrations, manifold, dt)
+
+
+def _jerk_coordinates(rollout: np.ndarray, demonstrations: np.ndarray, manifold: str) -> np.ndarray:
+    """The rollout (N, D) in the coordinates the jerk metrics use (see `rollout_metrics`)."""
+    rollout = _as_points(rollout, "rollout", min_length=4)
+    low, high = demonstration_bounds(demonstrations)
+    return normalized_coordinates(continuous_quaternions(rollout, manifold), manifold, low, high)

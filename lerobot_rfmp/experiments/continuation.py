@@ -73,7 +73,7 @@ def compare(
             for variant, overrides in variants.items():
                 loaded = load_policy(checkpoint, overrides={**overrides, "sampling_temperature": temperature})
                 tic = time.perf_counter()
-                evaluated = [evaluate_rollouts(loaded, demonstrations, {"demo": s})["demo"] for s in seeds]
+                evaluated = [evaluate_rollouts(loaded, demonstrations, {"demo": draw})["demo"] for draw in seeds]
                 metrics = [m for draw in evaluated for m in draw["metrics"]]
                 rows.append(
                     {
@@ -83,7 +83,7 @@ def compare(
                         "temperature": temperature,
                         "variant": variant,
                         "overrides": overrides,
-                        "pc_success": 100 * float(np.mean([s for draw in evaluated for s in draw["is_success"]])),
+                        "pc_success": 100 * float(np.mean([ok for draw in evaluated for ok in draw["is_success"]])),
                         **_means(metrics),
                         "jerk_ratio_max": float(np.max([m["jerk_ratio"] for m in metrics])),
                         "ldlj_mean": float(np.mean([m["ldlj"] for m in metrics])),
@@ -92,7 +92,7 @@ def compare(
                             {"pc_success": 100 * float(np.mean(draw["is_success"])), **_means(draw["metrics"])}
                             for draw in evaluated
                         ],
-                        "select_action_ms_mean": float(np.mean([d["select_action_ms_mean"] for d in evaluated])),
+                        "select_action_ms_mean": float(np.mean([draw["select_action_ms_mean"] for draw in evaluated])),
                         "paths": evaluated[0]["paths"],
                         "wall_s": time.perf_counter() - tic,
                     }

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..lasa import ALL_MANIFOLDS, AVAILABLE_SHAPES, load_demonstrations
-from ..metrics import rollout_metrics
+from ..metrics import jerk_ratio, rollout_metrics
 
 EXECUTION_HORIZON = 8
 QUEUE_THRESHOLD = 4
@@ -45,6 +45,7 @@ def emulate_episode(
     import torch
     from lerobot.policies.rtc.action_queue import ActionQueue
     from lerobot.policies.rtc.configuration_rtc import RTCConfig
+    from lerobot.rollout.inference.rtc import _normalize_prev_actions_length  # the engine's own padding
 
     from ..envs import LASA_GYM_ID
     from .evaluation import observation_frame
@@ -69,7 +70,7 @@ def emulate_episode(
             action = queue.get()
             action = observation["agent_pos"].copy() if action is None else action.numpy()
             if pending is None and queue.qsize() <= queue_threshold:
-                left_over = None if first else _padded(queue.get_left_over(), execution_horizon)
+                left_over = None if first else _normalize_prev_actions_length(queue.get_left_over(), execution_horizon)
                 index = queue.get_action_index()
                 with torch.inference_mode():
                     chunk = policy.predict_action_chunk(
@@ -97,16 +98,6 @@ def emulate_episode(
     }
 
 
-def _padded(left_over, rows: int):
-    """The engine's `_normalize_prev_actions_length`: zero rows appended, or rows cut, to `rows`."""
-    import torch
-
-    padded = torch.zeros(rows, left_over.shape[1], dtype=left_over.dtype)
-    kept = min(rows, len(left_over))
-    padded[:kept] = left_over[:kept]
-    return padded
-
-
 def emulate(loaded, *, shape: str, manifold: str, seeds: list[int], consumed: int, dropped: int, delay: int) -> dict:
     """Success, mean DTWD, mean jerk ratio (whole episodes, and from the second merge on: without the start, where
     the engine drops the first chunk's rows while the robot held) and the largest distance of an action from the
@@ -120,12 +111,8 @@ def emulate(loaded, *, shape: str, manifold: str, seeds: list[int], consumed: in
         )
         whole = rollout_metrics(e["positions"], e["actions"], demonstrations.positions, e["demo_index"], manifold, dt)
         start = e["merge_frames"][1] if len(e["merge_frames"]) > 1 else 0
-        later = rollout_metrics(
-            e["positions"][start:], e["actions"][start:], demonstrations.positions, e["demo_index"], manifold, dt
-        )
-        rows.append(
-            (e["is_success"], whole["dtwd"], whole["jerk_ratio"], later["jerk_ratio"], whole["largest_norm_deviation"])
-        )
+        later = jerk_ratio(e["positions"][start:], demonstrations.positions, manifold, dt)
+        rows.append((e["is_success"], whole["dtwd"], whole["jerk_ratio"], later, whole["largest_norm_deviation"]))
     success, dtwd, jerk, jerk_later, deviation = np.array(rows, dtype=np.float64).T
     return {
         "consumed": consumed,
