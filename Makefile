@@ -7,6 +7,9 @@ UV := $(PYTHON) -m uv
 # cores instead of spinning against each other (the README says by how much).
 export OMP_NUM_THREADS ?= 1
 export HF_HUB_OFFLINE ?= 1
+# Bytecode compiled at install time: where PYTHONDONTWRITEBYTECODE is set, Python would otherwise compile torch's and
+# LeRobot's sources again at every start (29 s instead of 11 s for `lerobot-train --help` on the 2-core CPU).
+export UV_COMPILE_BYTECODE ?= 1
 
 .PHONY: setup main test lint
 
@@ -18,8 +21,9 @@ setup:
 main: setup
 	$(UV) run --locked python scripts/run_main_job.py --output-dir outputs/main
 
+# One pytest worker per core (pytest-xdist): the subprocess tests run one thread each.
 test: setup
-	$(UV) run --locked pytest
+	$(UV) run --locked pytest -n auto
 
 lint: setup
 	$(UV) run --locked ruff check .

@@ -1,5 +1,5 @@
 """Fixtures shared by the test modules: the converted LASA datasets and tiny trained RFMP checkpoints, made once per
-test run."""
+pytest worker (`make test` runs one per core)."""
 
 from collections.abc import Callable
 from pathlib import Path
