@@ -85,6 +85,7 @@ class RFMPPolicy(PreTrainedPolicy):
         self.ema_model = copy.deepcopy(self.model).requires_grad_(False)
         self.ema_model.config = config  # one config, so that changes of the sampling settings reach the sampler
         self._built_with = {name: copy.deepcopy(getattr(config, name)) for name in STRUCTURAL_SETTINGS}
+        self._checked_sampling_settings: list | None = None  # the sampling settings' values last checked
         self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
         # Training draws come from a generator seeded by (training_seed, update count, process rank), not from the
         # global RNG: a resumed run then draws exactly what the uninterrupted one would have (`_training_generator`).
@@ -375,27 +376,29 @@ class RFMPPolicy(PreTrainedPolicy):
                 "follow: build a new policy with the new config. Settings that may change at any time: "
                 f"{', '.join(SAMPLING_SETTINGS)}; n_action_steps from the next reset()."
             )
-        with config_errors_logged("RFMPConfig"):
-            self.config.check_sampling_settings()
+        # Checked again only when they changed: at batch size 1 the check costs a tenth of a replan.
+        sampling = [getattr(self.config, name) for name in SAMPLING_SETTINGS]
+        if sampling != self._checked_sampling_settings:
+            with config_errors_logged("RFMPConfig"):
+                self.config.check_sampling_settings()
+            self._checked_sampling_settings = copy.deepcopy(sampling)
 
     def _predict_from_history(self, noise: Tensor | None) -> Tensor:
         self._check_config_unchanged()
         history = torch.stack(list(self._history), dim=1)  # (B, n, F)
         reference = history[:, -1]
         batch_size = history.shape[0]
-        frames = torch.tensor(self._frames, device=history.device)
+        frames = list(self._frames)
         # Gaps on the training windows' grid of `observation_stride` frames. Every row has the same history: one
         # integer limit for the whole batch.
         stride = self.config.observation_stride
-        gap = stride * sample_context_gap(
-            int(frames[-1] - frames[0]) // stride,
-            self.config.context_window // stride,
-            size=(batch_size,),
-            device=history.device,
+        drawn = stride * sample_context_gap(
+            (frames[-1] - frames[0]) // stride, self.config.context_window // stride, size=(batch_size,)
         )
-        # The kept observation nearest to `gap` frames back (exactly there when every frame is kept), and its gap.
-        index = (frames[None, :] - (frames[-1] - gap)[:, None]).abs().argmin(dim=1)
-        gap = frames[-1] - frames[index]
+        # The kept observation nearest to the drawn gap back (exactly there when every frame is kept), and its gap;
+        # worked out in Python: at batch size 1 every tensor operation costs microseconds, whatever its size.
+        index = [min(range(len(frames)), key=lambda i: abs(frames[i] - (frames[-1] - g))) for g in drawn.tolist()]
+        gap = torch.tensor([frames[-1] - frames[i] for i in index], device=history.device)
         context = history[torch.arange(batch_size, device=history.device), index]
         if noise is None and self.config.episode_base_sample:
             if self._episode_noise is None or self._episode_noise.shape[0] != batch_size:

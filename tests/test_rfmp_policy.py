@@ -402,8 +402,9 @@ def test_sampling_settings_changed_after_loading_take_effect_and_structural_ones
     policy.reset()
     torch.testing.assert_close(policy.predict_action_chunk(frame), first, rtol=0, atol=0)
     policy.config.ode_solver = "heun"
-    with pytest.raises(ValueError, match="`ode_solver` must be one of"):
-        policy.predict_action_chunk(frame)
+    for _ in range(2):  # refused at every replan, not only at the first after the change
+        with pytest.raises(ValueError, match="`ode_solver` must be one of"):
+            policy.predict_action_chunk(frame)
     policy.config.ode_solver = "euler"
     policy.config.horizon = 16
     with pytest.raises(ValueError, match=r"\['horizon'\] of the policy's config changed after the policy was built"):

@@ -74,9 +74,16 @@ def smooth_chunk(
     if not torch.isfinite(tangent).all():
         return chunk  # nothing to fit: a diverged field's output goes on to the checks downstream as it is
     fit = _fit_operator(
-        tuple(known_steps.tolist()), tuple(known_weights.tolist()), horizon, degree, fixed_rows, float(jerk_weight)
+        tuple(known_steps.tolist()),
+        tuple(known_weights.tolist()),
+        horizon,
+        degree,
+        fixed_rows,
+        float(jerk_weight),
+        tangent.dtype,
+        tangent.device,
     )
-    fitted = torch.einsum("hn,bnd->bhd", fit.to(tangent), tangent)
+    fitted = torch.matmul(fit, tangent)  # (H, K + H) @ (B, K + H, D)
     fitted = manifold.proju(anchor[:, None].expand_as(fitted), fitted)
     return manifold.projx(manifold.expmap(anchor[:, None].expand_as(fitted), fitted))
 
@@ -89,11 +96,14 @@ def _fit_operator(
     degree: int,
     fixed_rows: int,
     jerk_weight: float,
+    dtype: torch.dtype,
+    device: torch.device,
 ):
     """The linear map (H, K + H) from the values at the known steps and at steps 1..H to the values at steps 1..H
     of the polynomial minimizing the weighted squared errors plus `jerk_weight` times the squared third differences
     of the motion on the integer steps from the first known one to H: the known values where there are some, the
-    polynomial elsewhere (float64). The first `fixed_rows` chunk rows weigh 0."""
+    polynomial elsewhere (computed in float64, returned in `dtype` on `device`). The first `fixed_rows` chunk rows
+    weigh 0."""
     steps = torch.tensor([*known_steps, *range(1, horizon + 1)], dtype=torch.float64)
     chunk_weights = [0.0] * min(fixed_rows, horizon) + [1.0] * max(0, horizon - fixed_rows)
     weights = torch.tensor([*known_weights, *chunk_weights], dtype=torch.float64)
@@ -112,4 +122,5 @@ def _fit_operator(
         third_difference = jerk_weight**0.5 * torch.diff(torch.eye(len(grid), dtype=torch.float64), n=3, dim=0)
         design.append(third_difference @ (fitted * vandermonde))
         targets.append(-third_difference @ known)
-    return vandermonde[-horizon:] @ torch.linalg.pinv(torch.cat(design)) @ torch.cat(targets)
+    fit = vandermonde[-horizon:] @ torch.linalg.pinv(torch.cat(design)) @ torch.cat(targets)
+    return fit.to(dtype=dtype, device=device)
