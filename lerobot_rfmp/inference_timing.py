@@ -66,6 +66,36 @@ def _synchronize(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
+def _prepared_batch(policy: PreTrainedPolicy, observation: dict[str, Tensor], warmup: int) -> dict[str, Tensor]:
+    """Eval mode, reset, the observation history filled with `select_action` (`history_length` frames) and `warmup`
+    untimed calls, under the caller's `torch.inference_mode`; the batch each timed call gets (a copy of it)."""
+    batch_sizes = {value.shape[0] for value in observation.values() if isinstance(value, Tensor)}
+    if batch_sizes != {1}:
+        raise ValueError(f"The observation must have batch size 1. Got batch sizes {sorted(batch_sizes)}.")
+    policy.eval()
+    policy.reset()
+    for _ in range(history_length(policy)):
+        policy.select_action(dict(observation))
+    batch = _chunk_input(policy, observation)
+    for _ in range(warmup):
+        policy.predict_action_chunk(dict(batch))
+    return batch
+
+
+def _timed_call(policy: PreTrainedPolicy, batch: dict[str, Tensor], device: torch.device) -> float:
+    """Milliseconds of one `predict_action_chunk` call (bracketed by `torch.cuda.synchronize` on CUDA)."""
+    call_batch = dict(batch)
+    _synchronize(device)
+    start = time.perf_counter()
+    policy.predict_action_chunk(call_batch)
+    _synchronize(device)
+    return 1000.0 * (time.perf_counter() - start)
+
+
+def _device(observation: dict[str, Tensor]) -> torch.device:
+    return next(value.device for value in observation.values() if isinstance(value, Tensor))
+
+
 def time_action_chunks(
     policy: PreTrainedPolicy,
     observation: dict[str, Tensor],
@@ -91,31 +121,40 @@ def time_action_chunks(
             f"Need warmup >= 0 and 1 <= min_repeats <= repeats. Got warmup={warmup}, repeats={repeats}, "
             f"min_repeats={min_repeats}."
         )
-    batch_sizes = {value.shape[0] for value in observation.values() if isinstance(value, Tensor)}
-    if batch_sizes != {1}:
-        raise ValueError(f"The observation must have batch size 1. Got batch sizes {sorted(batch_sizes)}.")
-    device = next(value.device for value in observation.values() if isinstance(value, Tensor))
-    policy.eval()
     times_ms: list[float] = []
     with torch.inference_mode():
-        policy.reset()
-        for _ in range(history_length(policy)):
-            policy.select_action(dict(observation))
-        batch = _chunk_input(policy, observation)
-        for _ in range(warmup):
-            policy.predict_action_chunk(dict(batch))
-        _synchronize(device)
-        total = 0.0
+        batch = _prepared_batch(policy, observation, warmup)
         for _ in range(repeats):
-            call_batch = dict(batch)
-            start = time.perf_counter()
-            policy.predict_action_chunk(call_batch)
-            _synchronize(device)
-            elapsed = time.perf_counter() - start
-            times_ms.append(1000.0 * elapsed)
-            total += elapsed
-            if max_seconds is not None and total >= max_seconds and len(times_ms) >= min_repeats:
+            times_ms.append(_timed_call(policy, batch, _device(observation)))
+            if max_seconds is not None and sum(times_ms) >= 1000.0 * max_seconds and len(times_ms) >= min_repeats:
                 break
+    return _summary(times_ms, warmup)
+
+
+def time_action_chunks_in_turns(
+    policies: dict[str, tuple[PreTrainedPolicy, dict[str, Tensor]]], rounds: int = 50, warmup: int = 5
+) -> dict[str, InferenceTiming]:
+    """Time several policies' `predict_action_chunk` in turns, each on its own observation (`time_action_chunks`'s
+    preparation, then `warmup` untimed calls): in each of `rounds` rounds every policy makes one untimed call, so
+    that its weights are back in the caches after the others' calls, then one timed call. All of them are then timed
+    over the same minutes, under the same load and CPU clock: on a shared machine these drift by up to a factor of
+    2 over seconds to minutes, and a ratio of timings made one after the other moves with them.
+
+    policies: name -> (policy, one frame as for `time_action_chunks`).
+    """
+    if rounds < 1 or warmup < 0:
+        raise ValueError(f"Need rounds >= 1 and warmup >= 0. Got rounds={rounds}, warmup={warmup}.")
+    times_ms: dict[str, list[float]] = {name: [] for name in policies}
+    with torch.inference_mode():
+        batches = {name: _prepared_batch(policy, frame, warmup) for name, (policy, frame) in policies.items()}
+        for _ in range(rounds):
+            for name, (policy, frame) in policies.items():
+                policy.predict_action_chunk(dict(batches[name]))
+                times_ms[name].append(_timed_call(policy, batches[name], _device(frame)))
+    return {name: _summary(times, warmup) for name, times in times_ms.items()}
+
+
+def _summary(times_ms: list[float], warmup: int) -> InferenceTiming:
     times = np.asarray(times_ms)
     return InferenceTiming(
         median_ms=float(np.median(times)),

@@ -7,7 +7,8 @@ adds `observation.environment_state`: the same episodes), `lerobot-train` trains
 `metaworld_state` environment from seeds `EVAL_START_SEED` on, which no recording used (checked), and one process
 times the replanning step (`predict_action_chunk` at batch size 1) of both trained policies side by side on the
 same observation. An interrupted training resumes from its last checkpoint with `lerobot-train --resume=true`; a
-finished step is not redone, so the whole benchmark resumes where it stopped. `--quick` runs the pipeline on tiny
+finished step is not redone, so the whole benchmark resumes where it stopped; `--retime` only times the finished
+tasks' replans again (the timing is the most load-sensitive number). `--quick` runs the pipeline on tiny
 budgets: its numbers mean nothing.
 """
 
@@ -150,21 +151,29 @@ def evaluate(task: str, policy: str, seeds: list[int], run_dir: Path, budget: Me
 
 
 def time_replans(task: str, checkpoints: dict[str, Path], budget: MetaWorldBudget) -> dict[str, dict]:
-    """Each policy's replanning time at batch size 1 (`time_observed_prediction`), in this one process, on the
-    first observation of the first evaluation episode."""
+    """Each policy's replanning time at batch size 1, in this one process, on the first observation of the first
+    evaluation episode: the policies in turns (`time_action_chunks_in_turns`, `timing_repeats` rounds), so that a
+    ratio of their times does not move with the machine's load."""
     from ..envs.metaworld_env import MetaWorldStateEnv
+    from ..inference_timing import time_action_chunks_in_turns
     from ..rollouts import load_policy
-    from .evaluation import time_observed_prediction
+    from .evaluation import observation_frame
 
-    timings = {}
+    prepared = {}
     for policy, checkpoint in checkpoints.items():
         env = MetaWorldStateEnv(task, obs_type=OBS_TYPES[policy], render_mode=None)
         observation, _ = env.reset(seed=EVAL_START_SEED)
         env.close()
         loaded = load_policy(checkpoint, "cpu")
-        timings[policy] = time_observed_prediction(loaded, observation, budget.timing_repeats)
-        timings[policy]["num_parameters"] = sum(p.numel() for p in loaded.policy.parameters() if p.requires_grad)
-    return timings
+        prepared[policy] = (loaded.policy, observation_frame(loaded, observation))
+    timings = time_action_chunks_in_turns(prepared, rounds=budget.timing_repeats, warmup=3)
+    return {
+        policy: {
+            **{key: value for key, value in timing.to_dict().items() if key != "times_ms"},
+            "num_parameters": sum(p.numel() for p in prepared[policy][0].parameters() if p.requires_grad),
+        }
+        for policy, timing in timings.items()
+    }
 
 
 def run_task(task: str, policies: list[str], output_dir: Path, budget: MetaWorldBudget) -> dict:
@@ -190,6 +199,21 @@ def run_task(task: str, policies: list[str], output_dir: Path, budget: MetaWorld
     timings = time_replans(task, {p: checkpoint_path(output_dir / "runs" / task / p) for p in policies}, budget)
     for policy, timing in timings.items():
         result["policies"][policy]["replan"] = timing
+    result_path.write_text(json.dumps(result, indent=1))
+    return result
+
+
+def retime_task(task: str, output_dir: Path, budget: MetaWorldBudget) -> dict:
+    """Time the replans of a finished task's policies again (`time_replans`, one process), e.g. once nothing else
+    runs on the machine, and write them into its `result.json` (the earlier timing stays as `replan_before`); the
+    result. Nothing else is redone."""
+    result_path = output_dir / "runs" / task / "result.json"
+    result = json.loads(result_path.read_text())
+    runs = result["policies"]
+    timings = time_replans(task, {p: checkpoint_path(output_dir / "runs" / task / p) for p in runs}, budget)
+    for policy, timing in timings.items():
+        runs[policy].setdefault("replan_before", runs[policy]["replan"])
+        runs[policy]["replan"] = timing
     result_path.write_text(json.dumps(result, indent=1))
     return result
 
@@ -222,18 +246,27 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--tasks", nargs="+", default=list(MT10_TASKS), help="MetaWorld tasks (default: MT10's)")
     parser.add_argument("--policies", nargs="+", choices=POLICIES, default=list(POLICIES))
     parser.add_argument("--quick", action="store_true", help="tiny budgets: checks the pipeline, numbers mean nothing")
+    parser.add_argument(
+        "--retime", action="store_true", help="only time the replans of the finished tasks again (`retime_task`)"
+    )
     args = parser.parse_args(argv)
     try:
         for task in args.tasks:
             check_task(task)
     except ValueError as error:
         parser.error(str(error))
+    unfinished = [task for task in args.tasks if not (args.output_dir / "runs" / task / "result.json").exists()]
+    if args.retime and unfinished:
+        parser.error(f"--retime times finished tasks only; {unfinished} have no result.json under {args.output_dir}.")
     budget = QUICK_BUDGET if args.quick else MetaWorldBudget()
     args.output_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     for k, task in enumerate(args.tasks, 1):
         print(f"[{k}/{len(args.tasks)}] {task}", flush=True)
-        run_task(task, args.policies, args.output_dir, budget)
+        if args.retime:
+            retime_task(task, args.output_dir, budget)
+        else:
+            run_task(task, args.policies, args.output_dir, budget)
     # The report covers every finished task under the output directory, also those of earlier invocations.
     results = [json.loads(p.read_text()) for p in sorted((args.output_dir / "runs").glob("*/result.json"))]
     table = markdown_table(results)
