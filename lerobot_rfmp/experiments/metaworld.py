@@ -24,6 +24,8 @@ from .definitions import CONFIGS_DIR, LABELS, POLICIES, checkpoint_path
 
 EVAL_START_SEED = 100_000
 """The seed of the first evaluation episode (`lerobot-eval --seed`); the next ones count up."""
+SAMPLING_SETTINGS_FILE = "sampling_settings.json"
+"""Written beside an evaluation's `eval_info.json`: the sampling settings it ran with (`sampling_settings`)."""
 OBS_TYPES = {"rfmp": "state", "diffusion": "environment_state_agent_pos"}
 """The environment's `obs_type` giving each policy what its dataset gave it."""
 
@@ -58,6 +60,23 @@ QUICK_BUDGET = MetaWorldBudget(
 
 def config_path(policy: str) -> Path:
     return CONFIGS_DIR / f"{policy}_metaworld.json"
+
+
+def sampling_settings(policy: str) -> dict:
+    """The sampling settings in the policy's config file (RFMP's `SAMPLING_SETTINGS`): a trained policy takes them at
+    any time, so the evaluation and the timing apply the file's, and a changed one is measured without training
+    again. None for DP."""
+    from ..configuration_rfmp import SAMPLING_SETTINGS
+
+    if policy != "rfmp":
+        return {}
+    settings = json.loads(config_path(policy).read_text())["policy"]
+    return {name: value for name, value in settings.items() if name in SAMPLING_SETTINGS}
+
+
+def _cli_value(value) -> str:
+    """A config value as LeRobot's command line takes it: true, false and null for booleans and None."""
+    return json.dumps(value) if isinstance(value, bool) or value is None else str(value)
 
 
 def record_dataset(task: str, policy: str, budget: MetaWorldBudget, data_dir: Path, logs: Path) -> tuple[str, Path]:
@@ -138,9 +157,15 @@ def evaluate(task: str, policy: str, seeds: list[int], run_dir: Path, budget: Me
         ]
         if budget.episode_length is not None:
             command.append(f"--env.episode_length={budget.episode_length}")
+        settings = sampling_settings(policy)
+        command += [f"--policy.{name}={_cli_value(value)}" for name, value in settings.items()]
         run_command(command, logs / f"eval_{task}_{policy}.log")
+        (eval_dir / SAMPLING_SETTINGS_FILE).write_text(json.dumps(settings))
+    settings_path = eval_dir / SAMPLING_SETTINGS_FILE
     info = json.loads(info_path.read_text())
     return {
+        # None for an evaluation from before the settings were written down (the checkpoint's own then).
+        "sampling_settings": json.loads(settings_path.read_text()) if settings_path.exists() else None,
         "pc_success": info["overall"]["pc_success"],
         "n_episodes": info["overall"]["n_episodes"],
         "eval_s": info["overall"]["eval_s"],
@@ -165,6 +190,8 @@ def time_replans(task: str, checkpoints: dict[str, Path], budget: MetaWorldBudge
         observation, _ = env.reset(seed=EVAL_START_SEED)
         env.close()
         loaded = load_policy(checkpoint, "cpu")
+        for name, value in sampling_settings(policy).items():
+            setattr(loaded.policy.config, name, value)
         prepared[policy] = (loaded.policy, observation_frame(loaded, observation))
     timings = time_action_chunks_in_turns(prepared, rounds=budget.timing_repeats, warmup=3)
     return {
