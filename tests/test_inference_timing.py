@@ -1,11 +1,12 @@
-"""`time_action_chunks` times RFMP and LeRobot's diffusion policy through the same calls."""
+"""`time_action_chunks` times RFMP and LeRobot's diffusion policy through the same calls; `time_action_chunks_in_turns`
+times several policies in turns."""
 
 import pytest
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
 
 from lerobot_rfmp.configuration_rfmp import RFMPConfig
-from lerobot_rfmp.inference_timing import history_length, time_action_chunks
+from lerobot_rfmp.inference_timing import history_length, time_action_chunks, time_action_chunks_in_turns
 from lerobot_rfmp.modeling_rfmp import RFMPPolicy
 
 
@@ -59,3 +60,20 @@ def test_diffusion_timing_with_an_image_and_a_time_budget():
 def test_timing_rejects_a_batch_larger_than_one():
     with pytest.raises(ValueError, match="batch size 1"):
         time_action_chunks(rfmp_policy(), {"observation.state": torch.tensor([[0.0, 0.0, 1.0]] * 2)})
+
+
+def test_policies_timed_in_turns_alternate_round_by_round():
+    calls = []
+    policies = {}
+    for name in ("first", "second"):
+        policy = rfmp_policy()
+        predict = policy.predict_action_chunk
+        policy.predict_action_chunk = lambda batch, _name=name, _predict=predict: calls.append(_name) or _predict(batch)
+        policies[name] = (policy, {"observation.state": torch.tensor([[0.0, 0.6, 0.8]])})
+    timings = time_action_chunks_in_turns(policies, rounds=4, warmup=1)
+    assert {name: timing.repeats for name, timing in timings.items()} == {"first": 4, "second": 4}
+    # After each one's preparation (its history's replans and one warm-up call): an untimed and a timed call of
+    # each policy per round, in turns.
+    assert calls[-16:] == ["first", "first", "second", "second"] * 4
+    with pytest.raises(ValueError, match="rounds >= 1"):
+        time_action_chunks_in_turns(policies, rounds=0)

@@ -15,8 +15,11 @@ pytest.importorskip("metaworld", reason="MetaWorld is not installed (this packag
 from commands import BIN, run
 from lerobot.utils.constants import ACTION, OBS_STATE, SUCCESS
 
+from lerobot_rfmp.configuration_rfmp import SAMPLING_SETTINGS
 from lerobot_rfmp.envs import METAWORLD_GYM_ID, MetaWorldStateEnvConfig
 from lerobot_rfmp.envs.metaworld_env import BLANK_FRAME, MetaWorldStateEnv
+from lerobot_rfmp.experiments.metaworld import main as benchmark_main
+from lerobot_rfmp.experiments.metaworld import sampling_settings
 from lerobot_rfmp.metaworld.record import RECORDING_FILE, record_metaworld
 from lerobot_rfmp.metaworld.record import main as record_main
 from lerobot_rfmp.metaworld.tasks import MT10_TASKS, TASK_NAMES, check_task, max_path_length
@@ -51,6 +54,18 @@ def test_recorder_cli_bad_task_lists_the_valid_ones(tmp_path, capsys):
     assert stop.value.code == 2 and "Unknown MetaWorld task" in error
     assert "pick-place-v3" in error and "window-close-v3" in error
     assert not (tmp_path / "d").exists()
+
+
+def test_benchmark_evaluates_with_the_config_files_sampling_settings():
+    settings = sampling_settings("rfmp")
+    assert settings == {key: json.loads(CONFIG.read_text())["policy"][key] for key in ("ode_solver", "ode_steps")}
+    assert set(settings) <= set(SAMPLING_SETTINGS) and sampling_settings("diffusion") == {}
+
+
+def test_benchmark_retime_refuses_tasks_without_a_finished_run(tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:
+        benchmark_main(["--output-dir", str(tmp_path), "--tasks", TASK, "--retime"])
+    assert stop.value.code == 2 and "['reach-v3'] have no result.json" in capsys.readouterr().err
 
 
 def test_recording_is_reproducible(recording, tmp_path):
