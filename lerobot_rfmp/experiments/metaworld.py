@@ -65,7 +65,7 @@ def config_path(policy: str) -> Path:
 def sampling_settings(policy: str) -> dict:
     """The sampling settings in the policy's config file (RFMP's `SAMPLING_SETTINGS`): a trained policy takes them at
     any time, so the evaluation and the timing apply the file's, and a changed one is measured without training
-    again. None for DP."""
+    again. Empty for DP."""
     from ..configuration_rfmp import SAMPLING_SETTINGS
 
     if policy != "rfmp":
