@@ -122,11 +122,13 @@ def time_action_chunks(
             f"min_repeats={min_repeats}."
         )
     times_ms: list[float] = []
+    device, total_ms = _device(observation), 0.0
     with torch.inference_mode():
         batch = _prepared_batch(policy, observation, warmup)
         for _ in range(repeats):
-            times_ms.append(_timed_call(policy, batch, _device(observation)))
-            if max_seconds is not None and sum(times_ms) >= 1000.0 * max_seconds and len(times_ms) >= min_repeats:
+            times_ms.append(_timed_call(policy, batch, device))
+            total_ms += times_ms[-1]
+            if max_seconds is not None and total_ms >= 1000.0 * max_seconds and len(times_ms) >= min_repeats:
                 break
     return _summary(times_ms, warmup)
 
@@ -145,12 +147,13 @@ def time_action_chunks_in_turns(
     if rounds < 1 or warmup < 0:
         raise ValueError(f"Need rounds >= 1 and warmup >= 0. Got rounds={rounds}, warmup={warmup}.")
     times_ms: dict[str, list[float]] = {name: [] for name in policies}
+    devices = {name: _device(frame) for name, (_, frame) in policies.items()}
     with torch.inference_mode():
         batches = {name: _prepared_batch(policy, frame, warmup) for name, (policy, frame) in policies.items()}
         for _ in range(rounds):
-            for name, (policy, frame) in policies.items():
+            for name, (policy, _) in policies.items():
                 policy.predict_action_chunk(dict(batches[name]))
-                times_ms[name].append(_timed_call(policy, batches[name], _device(frame)))
+                times_ms[name].append(_timed_call(policy, batches[name], devices[name]))
     return {name: _summary(times, warmup) for name, times in times_ms.items()}
 
 
