@@ -129,7 +129,10 @@ class RFMPConfig(PreTrainedConfig):
             `normalization_mapping` when the manifold is known, and `normalization_mapping` then holds IDENTITY
             for those types: LeRobot's normalizer leaves such features whole to RFMP's per-factor step.
         horizon: Number of actions in a predicted chunk (T_a in the paper).
-        n_action_steps: Number of actions of each chunk executed before replanning (T_e in the paper).
+        n_action_steps: Number of actions of each chunk executed before replanning (T_e in the paper, which uses
+            half the horizon). 1 replans at every step: with the chunk continuation each new chunk goes on from the
+            executed motion and blends toward the previous plan, so replanning more often corrects sooner without
+            the jumps it makes as sampled (docs/smooth-motions.md).
         context_window: The context observation is drawn from the last `context_window` observations before the
             reference one (the gap is 1 to `context_window` steps). A window at least as long as the episodes is
             the paper's "full history".
@@ -225,7 +228,7 @@ class RFMPConfig(PreTrainedConfig):
 
     # Receding horizon and observation vector.
     horizon: int = 8
-    n_action_steps: int = 4
+    n_action_steps: int = 1
     context_window: int = 50
 
     # Training signal per loaded sample.
@@ -263,7 +266,7 @@ class RFMPConfig(PreTrainedConfig):
     smoothing_degree: int | None = 3
     smoothing_past_steps: int = 3
     smoothing_past_weight: float = 100.0
-    smoothing_jerk_weight: float = 300.0
+    smoothing_jerk_weight: float = 100.0
     start_from_state: bool | None = None
 
     # Training.

@@ -235,7 +235,7 @@ def test_end_of_training_push_writes_the_rfmp_model_card(pushed_policy):
         "Riemannian Flow Matching Policy",
         "`manifold=euclidean`",
         "| Prediction horizon (T_a, `horizon`) | 8 |",
-        "| Executed actions per chunk (T_e, `n_action_steps`) | 4 |",
+        "| Executed actions per chunk (T_e, `n_action_steps`) | 1 |",
         "| Context window (`context_window`) | 8 |",
         "| EMA decay (updates so far) | 0.999 (6) |",
         "| `observation.state` | input | `(2,)` | MIN_MAX |",

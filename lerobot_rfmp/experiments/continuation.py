@@ -16,32 +16,47 @@ import numpy as np
 
 from ..configuration_rfmp import CONTINUATION_SETTINGS, RFMPConfig
 
-# The settings of the chunk continuation, at RFMPConfig's defaults: every option below sets all of them, so that a
-# row means the same on every checkpoint, also on one saved with other values (or before a setting existed). The
-# default starts from the state: the LASA datasets declare that their action commands it.
-CONTINUATION_DEFAULTS = {f.name: f.default for f in dataclasses.fields(RFMPConfig) if f.name in CONTINUATION_SETTINGS}
+# The settings of the chunk continuation and the replanning cadence (`n_action_steps`), at RFMPConfig's defaults:
+# every option below sets all of them, so that a row means the same on every checkpoint, also on one saved with other
+# values (or before a setting existed). The default starts from the state: None, the config's default, resolves to
+# True on the LASA datasets, whose action declares that it commands the state. "Every 4 steps" is the paper's T_e
+# (half the horizon), which the earlier defaults kept.
+CONTINUATION_DEFAULTS = {
+    **{
+        f.name: f.default
+        for f in dataclasses.fields(RFMPConfig)
+        if f.name in (*CONTINUATION_SETTINGS, "n_action_steps")
+    },
+    "start_from_state": True,
+}
+PAPER_CADENCE = {"n_action_steps": 4}
+AS_SAMPLED = {"smoothing_degree": None, "continuation_schedule": "zeros", "start_from_state": False}
 VARIANTS = {
     name: {**CONTINUATION_DEFAULTS, **overrides}
     for name, overrides in {
-        "as sampled (no continuation)": {
-            "smoothing_degree": None,
-            "continuation_schedule": "zeros",
+        "as sampled (no continuation)": {**AS_SAMPLED, **PAPER_CADENCE},
+        "as sampled, replanned every step": AS_SAMPLED,
+        "blend + cubic refit": {
+            "smoothing_past_steps": 2,
+            "smoothing_jerk_weight": 0.0,
             "start_from_state": False,
+            **PAPER_CADENCE,
         },
-        "blend + cubic refit": {"smoothing_past_steps": 2, "smoothing_jerk_weight": 0.0, "start_from_state": False},
-        "blend + refit with the jerk penalty": {"start_from_state": False},
-        "one base sample per episode": {"episode_base_sample": True, "start_from_state": True},
-        # Lighter refits: the trade of jerk for DTWD between the default and no continuation.
-        "lighter jerk penalty (weight 30)": {"smoothing_jerk_weight": 30.0, "start_from_state": True},
-        "lighter jerk penalty, no blend (weight 30, schedule zeros)": {
-            "smoothing_jerk_weight": 30.0,
-            "continuation_schedule": "zeros",
-            "start_from_state": True,
+        "blend + refit with the jerk penalty": {
+            "smoothing_jerk_weight": 300.0,
+            "start_from_state": False,
+            **PAPER_CADENCE,
         },
-        "default (blend + refit with the jerk penalty + start from the state)": {"start_from_state": True},
+        "+ start from the state (the earlier default)": {"smoothing_jerk_weight": 300.0, **PAPER_CADENCE},
+        "one base sample per episode": {"episode_base_sample": True},
+        "the default continuation, every 4 steps": PAPER_CADENCE,
+        # A lighter refit: the trade of jerk for DTWD between the default and no continuation.
+        "lighter refit (weight 30, schedule zeros)": {"smoothing_jerk_weight": 30.0, "continuation_schedule": "zeros"},
+        "default (blend + refit with the jerk penalty + start from the state, replanned every step)": {},
     }.items()
 }
-BEFORE, DEFAULT = "as sampled (no continuation)", "default (blend + refit with the jerk penalty + start from the state)"
+BEFORE = "as sampled (no continuation)"
+DEFAULT = "default (blend + refit with the jerk penalty + start from the state, replanned every step)"
 TEMPERATURES = (0.25, 1.0)
 
 
