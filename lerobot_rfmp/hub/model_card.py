@@ -110,6 +110,8 @@ def policy_model_card(
         datasets=[dataset_repo_id] if dataset_repo_id else None,
     )
 
+    steps = config.n_action_steps
+    executed = "the first action" if steps == 1 else f"the first {steps}"
     sections = [
         f"# RFMP policy `{repo_id}`",
         (
@@ -118,8 +120,8 @@ def policy_model_card(
             "on the manifold of action chunks by conditional flow matching along geodesics, conditioned on the latest "
             "observation, one context observation drawn from the last `context_window` ones, and their distance in "
             "steps. To act, it integrates the field from a sample of the base distribution (t = 0) to an action chunk "
-            f"(t = 1) and executes the first {config.n_action_steps} of its {config.horizon} actions before planning "
-            "again. Inference uses the exponential moving average (EMA) of the trained weights."
+            f"(t = 1) and executes {executed} of its {config.horizon} actions before planning again. Inference uses "
+            "the exponential moving average (EMA) of the trained weights."
         ),
         "## Model details",
         _table(
