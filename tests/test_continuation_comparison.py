@@ -1,9 +1,12 @@
 """The chunk continuation's comparison script on a real (tiny) checkpoint: the rows, the replan times, the figure."""
 
 import argparse
+import json
+from pathlib import Path
 
 import pytest
 
+from lerobot_rfmp.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.experiments.continuation import (
     BEFORE,
     DEFAULT,
@@ -13,6 +16,20 @@ from lerobot_rfmp.experiments.continuation import (
     plot_before_after,
     time_replans,
 )
+
+CONFIGS = Path(__file__).parent.parent / "configs"
+
+
+def test_the_default_column_is_the_policy_default_and_as_sampled_the_paper_cadence():
+    config = RFMPConfig()
+    default = VARIANTS[DEFAULT]
+    # start_from_state: None resolves to True on the LASA datasets, whose action commands the state.
+    assert default == {**{name: getattr(config, name) for name in default}, "start_from_state": True}
+    assert VARIANTS[BEFORE]["n_action_steps"] == config.horizon // 2 and VARIANTS[BEFORE]["smoothing_degree"] is None
+    # The state-based LASA configs (the main job's and the README's recipe) keep the policy's cadence.
+    for manifold in ("euclidean", "sphere"):
+        policy = json.loads((CONFIGS / f"rfmp_lasa_sshape_{manifold}.json").read_text())["policy"]
+        assert policy.get("n_action_steps", config.n_action_steps) == default["n_action_steps"]
 
 
 def test_runs_are_named_checkpoint_shape_and_manifold(tmp_path):

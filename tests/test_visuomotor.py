@@ -223,7 +223,9 @@ def test_context_gaps_at_inference_lie_on_the_training_grid():
     for _ in range(40):
         policy.select_action({"observation.image": torch.rand(1, *IMAGE)})
     gaps = torch.cat(gaps).tolist()
-    assert gaps[0] == 0 and set(gaps[1:]) <= {3, 6} and {3, 6} <= set(gaps)  # none before 3 frames of history
+    # A replan per frame: none before 3 frames of history (the training windows' first references have none either).
+    assert policy.config.n_action_steps == 1 and gaps[:3] == [0, 0, 0]
+    assert set(gaps[3:]) == {3, 6}
 
 
 def test_a_checkpoint_loads_without_the_backbone_file_it_was_trained_from(tmp_path):
