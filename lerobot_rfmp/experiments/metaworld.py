@@ -189,9 +189,7 @@ def time_replans(task: str, checkpoints: dict[str, Path], budget: MetaWorldBudge
         env = MetaWorldStateEnv(task, obs_type=OBS_TYPES[policy], render_mode=None)
         observation, _ = env.reset(seed=EVAL_START_SEED)
         env.close()
-        loaded = load_policy(checkpoint, "cpu")
-        for name, value in sampling_settings(policy).items():
-            setattr(loaded.policy.config, name, value)
+        loaded = load_policy(checkpoint, "cpu", overrides=sampling_settings(policy))
         prepared[policy] = (loaded.policy, observation_frame(loaded, observation))
     timings = time_action_chunks_in_turns(prepared, rounds=budget.timing_repeats, warmup=3)
     return {
