@@ -128,7 +128,10 @@ class RFMPConfig(PreTrainedConfig):
             sphere factors, by feature type ("STATE", "ACTION"). None (the default) takes the modes of
             `normalization_mapping` when the manifold is known, and `normalization_mapping` then holds IDENTITY
             for those types: LeRobot's normalizer leaves such features whole to RFMP's per-factor step.
-        horizon: Number of actions in a predicted chunk (T_a in the paper).
+        horizon: Number of actions in a predicted chunk (T_a in the paper, 8 in its experiments). With the chunk
+            continuation 16 measures better than 8 on the LASA positions, orientations and poses at the default
+            temperature: smoother, closer to the demonstrations, and a longer left-over for real-time chunking
+            (docs/smooth-motions.md).
         n_action_steps: Number of actions of each chunk executed before replanning (T_e in the paper, which uses
             half the horizon). 1 replans at every step: with the chunk continuation each new chunk goes on from the
             executed motion and blends toward the previous plan, so replanning more often corrects sooner without
@@ -227,7 +230,7 @@ class RFMPConfig(PreTrainedConfig):
     factor_normalization_mapping: dict[str, NormalizationMode] | None = None
 
     # Receding horizon and observation vector.
-    horizon: int = 8
+    horizon: int = 16
     n_action_steps: int = 1
     context_window: int = 50
 
