@@ -212,8 +212,8 @@ def test_select_action_continues_the_executed_motion_on_the_manifold():
             {"prev_chunk_left_over": torch.tensor([[0.0, 0.0, 2.0]])},
             "'prev_chunk_left_over' is not on the manifold 'sphere'",
         ),
-        ({"inference_delay": 9, "prev_chunk_left_over": torch.eye(3)}, "from 0 to the chunk's horizon 8"),
-        ({"inference_delay": -1}, "from 0 to the chunk's horizon 8: .* Got -1"),
+        ({"inference_delay": 17, "prev_chunk_left_over": torch.eye(3)}, "from 0 to the chunk's horizon 16"),
+        ({"inference_delay": -1}, "from 0 to the chunk's horizon 16: .* Got -1"),
         ({"inference_delay": 1.5}, "must be an integer"),
     ],
 )

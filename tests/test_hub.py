@@ -234,9 +234,9 @@ def test_end_of_training_push_writes_the_rfmp_model_card(pushed_policy):
     for text in (
         "Riemannian Flow Matching Policy",
         "`manifold=euclidean`",
-        "| Prediction horizon (T_a, `horizon`) | 8 |",
+        "| Prediction horizon (T_a, `horizon`) | 16 |",
         "| Executed actions per chunk (T_e, `n_action_steps`) | 1 |",
-        "executes the first action of its 8 actions before planning again",
+        "executes the first action of its 16 actions before planning again",
         "| Context window (`context_window`) | 8 |",
         "| EMA decay (updates so far) | 0.999 (6) |",
         "| `observation.state` | input | `(2,)` | MIN_MAX |",

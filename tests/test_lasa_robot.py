@@ -1,6 +1,7 @@
 """The simulated LASA robot (`--robot.type=lasa_sim`), the simulated inference time, and real `lerobot-rollout` runs
 on the robot, synchronous and with real-time chunking, recorded as LeRobotDatasets."""
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -255,6 +256,9 @@ def test_lerobot_rollout_with_real_time_chunking_and_a_simulated_inference_time(
     checkpoint = with_simulated_inference_time(settings.checkpoint, tmp_path / "delayed", 1 / settings.fps)
     root, chunks = tmp_path / "rollout", tmp_path / "chunks.log"
     arguments = rollout_arguments(settings, "rtc", 0, checkpoint, root, tmp_path / "calibration")
+    horizon = json.loads((settings.checkpoint / "config.json").read_text())["horizon"]
+    assert f"--inference.queue_threshold={horizon // 2}" in arguments, "half the checkpoint's chunk by default"
+    assert f"--inference.rtc.execution_horizon={horizon}" in arguments
     run(sys.executable, "-m", "lerobot_rfmp.experiments.logged_rollout", chunks, *arguments, timeout=300)
     check_recorded_rollout(settings, root)
     log = chunk_log(chunks)

@@ -197,7 +197,7 @@ def test_select_action_replans_every_n_action_steps(manifold, solver):
 def test_sphere_chunks_stay_on_the_sphere():
     policy = RFMPPolicy(make_config("sphere")).eval()
     chunk = policy.predict_action_chunk({"observation.state": random_states("sphere", 64)})
-    assert chunk.shape == (64, 8, 3)
+    assert chunk.shape == (64, policy.config.horizon, 3)
     assert (chunk.norm(dim=-1) - 1).abs().max() < 1e-5
 
 

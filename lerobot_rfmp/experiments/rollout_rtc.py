@@ -41,6 +41,20 @@ from ..robots import LasaRobotConfig, lasa_environment, with_simulated_inference
 from .commands import run_command
 
 MODES = ("sync", "rtc", "no_rtc")
+
+
+def rtc_queue_settings(
+    horizon: int, queue_threshold: int | None = None, execution_horizon: int | None = None
+) -> tuple[int, int]:
+    """The RTC engine's queue threshold and execution horizon for chunks of `horizon` actions, where not given: a new
+    chunk is asked for once half the chunk is left, so it can take up to that many steps to arrive, and the whole
+    left-over is passed on (docs/rollout.md, "RTC settings for RFMP")."""
+    return (
+        horizon // 2 if queue_threshold is None else queue_threshold,
+        horizon if execution_horizon is None else execution_horizon,
+    )
+
+
 # The RTC engine's debug lines that `logged_rollout` keeps: one per chunk, and one per chunk merged with RTC (the
 # actions dropped from its start).
 _CHUNK_LINE = re.compile(r"RTC inference latency=")
@@ -71,8 +85,9 @@ class RolloutSettings:
         episode_length: Control steps per episode (the episode lasts episode_length / fps seconds of the control
             loop; fewer frames are recorded when the loop falls behind or the queue runs empty).
         queue_threshold: `--inference.queue_threshold`: the RTC engine asks for a new chunk once this many actions
-            are left in its queue.
-        execution_horizon: `--inference.rtc.execution_horizon`: the left-over chunk's length (zero-padded).
+            are left in its queue. None: half the checkpoint's horizon (`rtc_queue_settings`).
+        execution_horizon: `--inference.rtc.execution_horizon`: the left-over chunk's length (zero-padded). None:
+            the checkpoint's horizon.
         extra_args: More `lerobot-rollout` arguments for every run (e.g. `--policy.sampling_temperature=1`).
     """
 
@@ -82,9 +97,15 @@ class RolloutSettings:
     start: str = "demo"
     episodes: int = 1
     episode_length: int = DEFAULT_EPISODE_LENGTH
-    queue_threshold: int = 4
-    execution_horizon: int = 8
+    queue_threshold: int | None = None
+    execution_horizon: int | None = None
     extra_args: list[str] = field(default_factory=list)
+
+    def __post_init__(self):
+        horizon = json.loads((Path(self.checkpoint) / "config.json").read_text())["horizon"]
+        self.queue_threshold, self.execution_horizon = rtc_queue_settings(
+            horizon, self.queue_threshold, self.execution_horizon
+        )
 
     @property
     def fps(self) -> int:
@@ -263,8 +284,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
     parser.add_argument("--episodes", type=int, default=1, help="episodes per run")
     parser.add_argument("--episode-length", type=int, default=DEFAULT_EPISODE_LENGTH, help="control steps")
-    parser.add_argument("--queue-threshold", type=int, default=4)
-    parser.add_argument("--execution-horizon", type=int, default=8)
+    parser.add_argument("--queue-threshold", type=int, help="default: half the checkpoint's horizon")
+    parser.add_argument("--execution-horizon", type=int, help="default: the checkpoint's horizon")
     parser.add_argument("--extra", nargs=argparse.REMAINDER, default=[], help="more lerobot-rollout arguments")
     args = parser.parse_args(argv)
     settings = RolloutSettings(

@@ -22,9 +22,7 @@ import numpy as np
 
 from ..lasa import ALL_MANIFOLDS, AVAILABLE_SHAPES, load_demonstrations
 from ..metrics import jerk_ratio, rollout_metrics
-
-EXECUTION_HORIZON = 8
-QUEUE_THRESHOLD = 4
+from .rollout_rtc import rtc_queue_settings
 
 
 def emulate_episode(
@@ -36,11 +34,12 @@ def emulate_episode(
     consumed: int,
     dropped: int,
     delay: int,
-    queue_threshold: int = QUEUE_THRESHOLD,
-    execution_horizon: int = EXECUTION_HORIZON,
+    queue_threshold: int | None = None,
+    execution_horizon: int | None = None,
 ) -> dict:
     """One episode from the demonstration start of `seed`: the visited "positions" (N + 1, D), the "actions" sent
-    (N, D), "demo_index", "is_success" and the "merge_frames"."""
+    (N, D), "demo_index", "is_success" and the "merge_frames". The queue's settings default to the policy's horizon
+    (`rtc_queue_settings`)."""
     import gymnasium as gym
     import torch
     from lerobot.policies.rtc.action_queue import ActionQueue
@@ -52,6 +51,9 @@ def emulate_episode(
 
     if consumed < 0 or dropped < 0 or delay < 0:
         raise ValueError(f"consumed, dropped and delay must be >= 0. Got {consumed}, {dropped}, {delay}.")
+    queue_threshold, execution_horizon = rtc_queue_settings(
+        loaded.policy.config.horizon, queue_threshold, execution_horizon
+    )
     env = gym.make(LASA_GYM_ID, shape=shape, manifold=manifold, start="demo", obs_type="state", render_mode=None)
     queue = ActionQueue(RTCConfig(enabled=True, execution_horizon=execution_horizon))
     policy = loaded.policy
