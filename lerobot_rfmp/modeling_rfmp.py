@@ -278,12 +278,15 @@ class RFMPPolicy(PreTrainedPolicy):
             past_steps, jerk_weight = cfg.smoothing_past_steps, cfg.smoothing_jerk_weight
             if delay > past_steps:
                 # Under RTC with a delay this long the known points are the old plan, planned before the last
-                # observation's effect: a fit through more of it than RTC_PLAN_POINTS, or with the jerk penalty,
-                # followed the old plan's extrapolation and diverged at delays of 4 to 6 of 8, also where a short
-                # left-over pins fewer rows (measured through lerobot-rollout and `experiments.rtc_emulation`). Up
-                # to a delay of `smoothing_past_steps` the penalty is stable and keeps the switch smooth: without it
-                # each switch kinked the motion.
-                past_steps, jerk_weight = min(past_steps, RTC_PLAN_POINTS), 0.0
+                # observation's effect: a fit through more of it than RTC_PLAN_POINTS followed the old plan's
+                # extrapolation and diverged (measured through lerobot-rollout and `experiments.rtc_emulation`).
+                past_steps = min(past_steps, RTC_PLAN_POINTS)
+                if pinned == (left_over.shape[1] if left_over is not None else 0):
+                    # The delay covers the whole left-over: with the jerk penalty too the fit diverged (8-action
+                    # chunks at a delay of 4 with a queue threshold of 4, 16-action ones at 9 with 8). While
+                    # left-over rows remain beyond the delay the penalty is stable and keeps the switch smooth
+                    # (16-action chunks at delays of 4 to 8): without it each switch kinked the motion.
+                    jerk_weight = 0.0
             past = [*executed, *(left_over[:, :pinned].unbind(1) if pinned else ())]
             past = past[-past_steps:] if past_steps else []
             known = torch.stack(past, dim=1) if past else chunk[:, :0]

@@ -152,10 +152,16 @@ def test_a_continued_chunk_follows_the_left_over_over_the_delay_and_stays_on_the
     assert torch.equal(chunk[0, 1:delay], left_over[0, : max(0, delay - 1)]) and on_manifold(spec, chunk)
 
 
-@pytest.mark.parametrize("delay,rows,penalized", [(2, 6, True), (3, 6, True), (4, 6, False), (5, 2, False)])
-def test_under_rtc_the_refit_keeps_the_jerk_penalty_up_to_a_delay_of_smoothing_past_steps(delay, rows, penalized):
-    """Up to that delay the penalty smooths the switch; beyond it the refit continues RTC_PLAN_POINTS rows of the
-    old plan without it (with it the motion diverged), also when the left-over is too short to cover the delay."""
+@pytest.mark.parametrize(
+    "delay,rows,penalized",
+    [(2, 6, True), (3, 3, True), (4, 6, True), (4, 4, True), (7, 8, True), (4, 3, False), (5, 2, False)],
+)
+def test_under_rtc_the_refit_drops_the_jerk_penalty_only_where_a_long_delay_covers_the_left_over(
+    delay, rows, penalized
+):
+    """Up to a delay of smoothing_past_steps, and beyond it while left-over rows remain after the delay, the penalty
+    smooths the switch; where a longer delay covers the whole left-over the refit continues RTC_PLAN_POINTS rows of
+    the old plan without it (with it the motion diverged)."""
     generator = torch.Generator().manual_seed(3)
     left_over = random_points("euclidean", 2, 1, rows, generator=generator, dtype=torch.float32)
     chunks = []
