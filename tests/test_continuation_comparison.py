@@ -25,7 +25,8 @@ def test_the_default_column_is_the_policy_default_and_as_sampled_the_paper_caden
     default = VARIANTS[DEFAULT]
     # start_from_state: None resolves to True on the LASA datasets, whose action commands the state.
     assert default == {**{name: getattr(config, name) for name in default}, "start_from_state": True}
-    assert VARIANTS[BEFORE]["n_action_steps"] == config.horizon // 2 and VARIANTS[BEFORE]["smoothing_degree"] is None
+    # As sampled replans at the paper's T_e = 4, half its horizon of 8.
+    assert VARIANTS[BEFORE]["n_action_steps"] == 4 and VARIANTS[BEFORE]["smoothing_degree"] is None
     # The state-based LASA configs (the main job's and the README's recipe) keep the policy's cadence.
     for manifold in ("euclidean", "sphere"):
         policy = json.loads((CONFIGS / f"rfmp_lasa_sshape_{manifold}.json").read_text())["policy"]

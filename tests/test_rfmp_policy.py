@@ -406,6 +406,6 @@ def test_sampling_settings_changed_after_loading_take_effect_and_structural_ones
         with pytest.raises(ValueError, match="`ode_solver` must be one of"):
             policy.predict_action_chunk(frame)
     policy.config.ode_solver = "euler"
-    policy.config.horizon = 16
+    policy.config.horizon *= 2
     with pytest.raises(ValueError, match=r"\['horizon'\] of the policy's config changed after the policy was built"):
         policy.predict_action_chunk(frame)

@@ -20,7 +20,7 @@ from ..configuration_rfmp import CONTINUATION_SETTINGS, RFMPConfig
 # every option below sets all of them, so that a row means the same on every checkpoint, also on one saved with other
 # values (or before a setting existed). The default starts from the state: None, the config's default, resolves to
 # True on the LASA datasets, whose action declares that it commands the state. "Every 4 steps" is the paper's T_e
-# (half the horizon), which the earlier defaults kept.
+# (half its horizon of 8), which the earlier defaults kept.
 CONTINUATION_DEFAULTS = {
     **{
         f.name: f.default
