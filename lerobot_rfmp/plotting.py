@@ -3,7 +3,8 @@
 import numpy as np
 
 DEMO_COLOUR, DEMO_START_COLOUR, RANDOM_START_COLOUR = "black", "tab:blue", "tab:orange"
-LEGEND = "black: demonstrations, blue: rollouts from the demonstrations' starts, orange: from random starts"
+DEMO_START_LEGEND = "black: demonstrations, blue: rollouts from the demonstrations' starts"
+LEGEND = DEMO_START_LEGEND + ", orange: from random starts"
 
 
 def add_axes(fig, nrows: int, ncols: int, index: int, manifold: str):

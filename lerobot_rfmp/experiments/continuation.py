@@ -152,7 +152,7 @@ def time_replans(checkpoint: Path, shape: str, manifold: str, repeats: int = 200
 def plot_before_after(rows: list[dict], path: Path, temperature: float = 0.25) -> None:
     """Rollouts as sampled (top) and with the default continuation (bottom), a column per run on R^2 or S^2."""
     from ..lasa import load_demonstrations
-    from ..plotting import LEGEND, add_axes, draw_rollouts
+    from ..plotting import DEMO_START_LEGEND, add_axes, draw_rollouts
     from .figures import pyplot_agg
 
     before, after = BEFORE, DEFAULT
@@ -171,7 +171,7 @@ def plot_before_after(rows: list[dict], path: Path, temperature: float = 0.25) -
                 f"demonstrations', DTWD {row['dtwd_mean']:.2f}",
                 fontsize=8,
             )
-    fig.text(0.5, 0.02, f"temperature {temperature}; {LEGEND}", ha="center", fontsize=8)
+    fig.text(0.5, 0.02, f"temperature {temperature}; {DEMO_START_LEGEND}", ha="center", fontsize=8)
     fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
 
