@@ -22,6 +22,8 @@ from lerobot_rfmp.experiments.rollout_rtc import (
     episode_results,
     recorded_episodes,
     rollout_arguments,
+    summarize,
+    table,
 )
 from lerobot_rfmp.lasa import ALL_MANIFOLDS, load_demonstrations
 from lerobot_rfmp.metrics import largest_norm_deviation
@@ -225,6 +227,19 @@ def test_chunk_log_reconstructs_the_delays_lerobot_passed(tmp_path):
     assert chunk_log(log) == {"chunks": 4, "dropped": {1: 3, 3: 1}, "delays": {0: 1, 1: 2, 3: 1}}
 
 
+def test_the_summary_averages_the_metrics_every_episode_has():
+    """A run cached before a metric existed still summarizes with a newer one: the row keeps the shared metrics."""
+    episode = {"success": True, "frames": 10, "dtwd": 1.0, "jerk_ratio": 2.0, "largest_norm_deviation": 0.0}
+    run = {"mode": "rtc", "inference_steps": 1, "chunks": 4, "delays": {"2": 4}, "dropped": {"2": 3}}
+    newer = {**episode, "dtwd": 3.0, "largest_norm_deviation": 1e-7, "jerk_ratio_after_first_chunk": 0.5}
+    [row] = summarize([{**run, "episodes": [episode]}, {**run, "episodes": [newer]}])
+    assert (row["dtwd"], row["largest_norm_deviation"], row["chunks_per_frame"]) == (2.0, 1e-7, 0.4)
+    assert "jerk_ratio_after_first_chunk" not in row
+    [header, _, line] = table([row]).splitlines()
+    cells = dict(zip(*([cell.strip() for cell in text.strip("|").split("|")] for text in (header, line))))
+    assert (cells["DTWD"], cells["after the first chunk"], cells["RTC delays (count)"]) == ("2.00", "-", "2: 8")
+
+
 def check_recorded_rollout(settings: RolloutSettings, root: Path) -> None:
     """One recorded episode that starts at the robot's start, in which each state is the previous action projected,
     and every action on the sphere."""
@@ -235,6 +250,7 @@ def check_recorded_rollout(settings: RolloutSettings, root: Path) -> None:
     np.testing.assert_allclose(states[1:], projected, atol=1e-7)
     [episode] = episode_results(settings, 0, root)
     assert episode["frames"] == len(states) and episode["largest_norm_deviation"] < 1e-5
+    assert 0 < episode["jerk_ratio_after_first_chunk"] < float("inf")  # from frame `horizon` on
 
 
 @pytest.mark.slow

@@ -36,7 +36,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 
 from ..envs.lasa_env import DEFAULT_EPISODE_LENGTH, STARTS, project_action
 from ..lasa import ALL_MANIFOLDS, AVAILABLE_SHAPES, load_demonstrations
-from ..metrics import rollout_metrics
+from ..metrics import jerk_ratio, rollout_metrics
 from ..robots import LasaRobotConfig, lasa_environment, with_simulated_inference_time
 from .commands import run_command
 
@@ -65,6 +65,7 @@ _COLUMNS = (
     ("dtwd", "DTWD", ".2f"),
     ("mean_squared_jerk", "mean sq. jerk", ".3g"),
     ("jerk_ratio", "jerk / demos'", ".3g"),
+    ("jerk_ratio_after_first_chunk", "after the first chunk", ".3g"),
     ("ldlj", "LDLJ", ".2f"),
     ("fraction_on_manifold", "on manifold", ".1%"),
     ("largest_norm_deviation", "max norm dev.", ".1e"),
@@ -102,10 +103,14 @@ class RolloutSettings:
     extra_args: list[str] = field(default_factory=list)
 
     def __post_init__(self):
-        horizon = json.loads((Path(self.checkpoint) / "config.json").read_text())["horizon"]
         self.queue_threshold, self.execution_horizon = rtc_queue_settings(
-            horizon, self.queue_threshold, self.execution_horizon
+            self.horizon, self.queue_threshold, self.execution_horizon
         )
+
+    @property
+    def horizon(self) -> int:
+        """The checkpoint's chunk length."""
+        return json.loads((Path(self.checkpoint) / "config.json").read_text())["horizon"]
 
     @property
     def fps(self) -> int:
@@ -165,8 +170,11 @@ def recorded_episodes(root: Path) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def episode_results(settings: RolloutSettings, seed: int, root: Path) -> list[dict]:
-    """Per recorded episode: "success", "frames" and the `rollout_metrics` against the demonstrations. The path is
-    the recorded states and the position the last action moves to (projected as the robot does)."""
+    """Per recorded episode: "success", "frames", the `rollout_metrics` against the demonstrations and the jerk
+    ratio from the frame `horizon` on, "jerk_ratio_after_first_chunk": without the start, where the robot holds
+    while the first chunk is computed and the RTC engine then drops as many of its rows as that took (a jump that
+    depends on the first latency, not on the policy). The path is the recorded states and the position the last
+    action moves to (projected as the robot does)."""
     robot = LasaRobotConfig(shape=settings.shape, manifold=settings.manifold, start=settings.start, seed=seed)
     env = lasa_environment(robot)
     _, info = env.reset(seed=seed)
@@ -176,7 +184,15 @@ def episode_results(settings: RolloutSettings, seed: int, root: Path) -> list[di
         final = project_action(actions[-1], settings.manifold, demos.dim)
         path = np.concatenate([states, final[None]]).astype(np.float64)
         metrics = rollout_metrics(path, actions, demos.positions, info["demo_index"], settings.manifold, 1 / demos.fps)
-        results.append({"success": env.reached_goal(final), "frames": len(states), **metrics})
+        later = jerk_ratio(path[settings.horizon :], demos.positions, settings.manifold, 1 / demos.fps)
+        results.append(
+            {
+                "success": env.reached_goal(final),
+                "frames": len(states),
+                **metrics,
+                "jerk_ratio_after_first_chunk": later,
+            }
+        )
     return results
 
 
@@ -240,7 +256,8 @@ def summarize(runs: list[dict]) -> list[dict]:
             delays.update({int(d): n for d, n in run["delays"].items()})
             dropped.update({int(d): n for d, n in run["dropped"].items()})
         frames = sum(episode["frames"] for episode in episodes)
-        metrics = {key for episode in episodes for key, value in episode.items() if isinstance(value, float)}
+        # The metrics every episode has (runs cached by an earlier version may lack newer ones).
+        metrics = set.intersection(*({k for k, v in episode.items() if isinstance(v, float)} for episode in episodes))
         rows.append(
             {
                 "mode": mode,
@@ -266,7 +283,7 @@ def table(rows: list[dict]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
         cells = [row["mode"], str(row["inference_steps"]), str(row["episodes"])]
-        cells += ["-" if row[key] is None else f"{row[key]:{spec}}" for key, _, spec in columns]
+        cells += ["-" if row.get(key) is None else f"{row[key]:{spec}}" for key, _, spec in columns]
         cells.append(", ".join(f"{d}: {n}" for d, n in row["delays"].items()) or "-")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
