@@ -21,7 +21,7 @@ from .geometry.chunk_continuation import blend_toward, prefix_weights, smooth_ch
 from .training_samples import build_training_samples, sample_context_gap
 from .validation import config_errors_logged
 from .vector_field import MLPVectorField
-from .vision import ImageEncoder
+from .vision import ImageEncoder, warn_of_emulated_bfloat16
 
 # Config fields the networks, the base distribution and the history are built from: a built policy refuses changes
 # to them (the sampling settings, `configuration_rfmp.SAMPLING_SETTINGS`, may change).
@@ -496,6 +496,7 @@ class RFMPModel(nn.Module):
                 stages=config.image_encoder_stages,
                 pretrained_weights=None if _LOADING_CHECKPOINT.get() else config.pretrained_backbone_weights,
             )
+            warn_of_emulated_bfloat16(config.use_amp, config.device)
         self.feature_dim = len(self.image_keys) * config.image_feature_dim + (
             config.robot_state_feature.shape[0] if self.uses_state else 0
         )

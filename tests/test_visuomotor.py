@@ -1,13 +1,16 @@
 """Visuomotor RFMP: the ResNet-18 encoder, image conditioning, and the errors for bad images."""
 
+from pathlib import Path
+
 import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from torch import nn
 
+from lerobot_rfmp import vision
 from lerobot_rfmp.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.modeling_rfmp import RFMPPolicy
-from lerobot_rfmp.vision import ImageEncoder, SpatialSoftmax
+from lerobot_rfmp.vision import ImageEncoder, SpatialSoftmax, cpu_computes_bfloat16
 
 IMAGE = (3, 48, 48)
 
@@ -242,3 +245,19 @@ def test_a_checkpoint_loads_without_the_backbone_file_it_was_trained_from(tmp_pa
         loaded.ema_model.image_encoder.trunk[0].weight, policy.ema_model.image_encoder.trunk[0].weight
     )
     assert loaded.config.pretrained_backbone_weights == str(tmp_path / "resnet18.pth")  # still recorded
+
+
+def test_bfloat16_support_is_read_from_the_cpu_flags():
+    cpuinfo = Path("/proc/cpuinfo")
+    if not cpuinfo.exists():
+        pytest.skip("no /proc/cpuinfo on this system")
+    flags = set(next(line for line in cpuinfo.read_text().splitlines() if line.startswith("flags")).split())
+    assert cpu_computes_bfloat16() == bool(flags & {"avx512_bf16", "amx_bf16"})
+
+
+@pytest.mark.parametrize("native,use_amp,warned", [(False, True, True), (True, True, False), (False, False, False)])
+def test_mixed_precision_on_a_cpu_that_emulates_bfloat16_is_warned_of(monkeypatch, caplog, native, use_amp, warned):
+    monkeypatch.setattr(vision, "cpu_computes_bfloat16", lambda: native)  # the CPU's flags cannot be changed here
+    with caplog.at_level("WARNING", logger="lerobot_rfmp.vision"):
+        RFMPPolicy(visuomotor_config(use_amp=use_amp))
+    assert ("--policy.use_amp=false" in caplog.text) == warned
