@@ -13,6 +13,7 @@ from .datasets.feature_manifolds import commanded_feature, feature_manifold
 from .geometry.chunk_continuation import PREFIX_SCHEDULES
 from .geometry.manifolds import factor_slices, is_euclidean, parse_manifold_spec
 from .geometry.ode_solvers import check_solver
+from .training_recipe import IMAGE_FIELDS, WINDOW_FIELDS, choose_recipe, command_line_image_shapes
 from .validation import (
     AT_LEAST_ONE,
     NON_NEGATIVE,
@@ -46,6 +47,8 @@ SAMPLING_SETTINGS = (
     *CONTINUATION_SETTINGS,
 )
 
+TRAINING_RECIPES = (None, "state", "visuomotor", "custom")
+
 # The valid values of RFMPConfig's numeric fields; every other number only has to be finite.
 SETTING_INTERVALS = {
     **dict.fromkeys(
@@ -65,6 +68,8 @@ SETTING_INTERVALS = {
         AT_LEAST_ONE,
     ),
     "num_layers": Interval(2),  # an input and an output layer
+    "resize_shape": AT_LEAST_ONE,
+    "crop_ratio": Interval(0, 1, low_included=False),
     "image_encoder_stages": Interval(1, 4),  # ResNet-18's four stages
     **dict.fromkeys(
         (
@@ -140,12 +145,14 @@ class RFMPConfig(PreTrainedConfig):
             reference one (the gap is 1 to `context_window` steps). A window at least as long as the episodes is
             the paper's "full history".
         references_per_sample: Reference frames used from each loaded window, `observation_stride` frames apart.
-            Each one trains on its own action chunk, so one loaded sample yields this many chunks.
-        samples_per_reference: Draws of (flow time, base sample, context frame) per reference frame.
+            Each one trains on its own action chunk, so one loaded sample yields this many chunks. None (the
+            default) takes the training recipe's (`training_recipe`).
+        samples_per_reference: Draws of (flow time, base sample, context frame) per reference frame. None: the
+            training recipe's.
         observation_stride: Frames between consecutive observations of a training window: references and context
             frames lie on this grid, and so do the context gaps at inference. Above 1 a window covers the same span
             with fewer observations, which is what makes visuomotor training affordable (each observation is one
-            decoded and encoded image); `context_window` must be a multiple of it.
+            decoded and encoded image); `context_window` must be a multiple of it. None: the training recipe's.
         hold_final_action: Past the end of an episode, train the chunk to hold the last action (the demonstration
             has come to rest, so the policy learns to stay at the goal). When False, those padded steps are masked
             out of the loss.
@@ -160,8 +167,21 @@ class RFMPConfig(PreTrainedConfig):
         image_feature_dim: Size of the features of one image (a linear layer after the keypoints).
         spatial_softmax_num_keypoints: Number of spatial-softmax keypoints of the image encoder.
         image_encoder_stages: Residual stages of ResNet-18 kept in the image encoder, 1 to 4. 4 is the full trunk of
-            the paper and of Diffusion Policy; on 48x48 frames its last stages see 3x3 and 2x2 maps, and a trunk cut
-            after stage 2 (a 6x6 map) or 1 (12x12) keeps the keypoints' resolution at a fraction of the cost.
+            the paper and of Diffusion Policy; on small frames its last stages see maps of 2 to 4 pixels, and a trunk
+            cut after stage 2 or 1 keeps the keypoints' resolution at a fraction of the cost. None: the training
+            recipe's.
+        resize_shape: (height, width) every camera's frames are resized to before the encoder; None: the training
+            recipe's (where a config sets every window field itself, None keeps the frames' own size).
+        crop_ratio: The crop's share of the (resized) frame's height and width, in (0, 1]: a random crop in training
+            (with `crop_is_random`), the centre crop at inference, as Diffusion Policy's `crop_ratio`; 1 crops
+            nothing. None: the training recipe's (where a config sets every window field itself, no crop).
+        crop_is_random: Crop at a random place in training (always at the centre at inference).
+        use_separate_rgb_encoder_per_camera: One image encoder per camera instead of one shared by all cameras.
+        training_recipe: Which default recipe filled the fields left at None (`lerobot_rfmp.training_recipe`),
+            chosen from the inputs when the training window is first needed: "state" (long windows of consecutive
+            frames) or "visuomotor" (a few observations per window, sized by the number of cameras and their
+            resolution, with resized and cropped frames); "custom" where the config sets every window field itself.
+            Set by the policy and saved with it; the training log says what was chosen and why.
         pretrained_backbone_weights: Path of a local torchvision ResNet-18 state dict to start the image encoder
             from; None starts from random weights (nothing is downloaded).
         hidden_dim: Width of the MLP vector field.
@@ -235,9 +255,9 @@ class RFMPConfig(PreTrainedConfig):
     context_window: int = 50
 
     # Training signal per loaded sample.
-    references_per_sample: int = 150
-    samples_per_reference: int = 3
-    observation_stride: int = 1
+    references_per_sample: int | None = None
+    samples_per_reference: int | None = None
+    observation_stride: int | None = None
     hold_final_action: bool = True
     references_past_end: int = 100
     state_noise_std: float = 0.06
@@ -246,8 +266,13 @@ class RFMPConfig(PreTrainedConfig):
     use_state: bool = True
     image_feature_dim: int = 64
     spatial_softmax_num_keypoints: int = 32
-    image_encoder_stages: int = 4
+    image_encoder_stages: int | None = None
     pretrained_backbone_weights: str | None = None
+    resize_shape: tuple[int, int] | None = None
+    crop_ratio: float | None = None
+    crop_is_random: bool = True
+    use_separate_rgb_encoder_per_camera: bool = False
+    training_recipe: str | None = None
 
     # Vector field.
     hidden_dim: int = 64
@@ -346,12 +371,57 @@ class RFMPConfig(PreTrainedConfig):
         self._normalize_for_manifold()
         return self.manifold
 
+    def resolve_training_recipe(self) -> None:
+        """Fill the recipe's fields left at None (`lerobot_rfmp.training_recipe`), once the inputs are known: from
+        `input_features` where they are set, else from the dataset `lerobot-train`'s command line names, else as a
+        state-based policy. A config that sets every window field keeps them ("custom"). Logs the choice."""
+        unset = [name for name in (*WINDOW_FIELDS, *IMAGE_FIELDS) if getattr(self, name) is None]
+        if self.input_features:
+            image_shapes = {key: tuple(feature.shape) for key, feature in self.image_features.items()}
+        else:
+            image_shapes = command_line_image_shapes() or {}
+        if self.training_recipe is None and not any(name in unset for name in WINDOW_FIELDS):
+            # The window is the config's own: frames keep their size unless it says otherwise.
+            self.training_recipe = "custom"
+        if self.training_recipe == "custom":
+            unset = [name for name in unset if name == "image_encoder_stages"]
+        recipe = choose_recipe(image_shapes, self.context_window)
+        filled = {name: recipe.values[name] for name in unset if name in recipe.values}
+        if not filled and self.training_recipe is not None:
+            return
+        if self.training_recipe is None:
+            self.training_recipe = recipe.name
+        elif self.training_recipe == "state" and recipe.name == "visuomotor":
+            _LOGGER.warning(
+                "RFMP's training window was chosen before the policy's image features were known (the state recipe: "
+                "long windows of consecutive frames, which cost a decoded and encoded image per frame and camera). "
+                "Set `references_per_sample`, `samples_per_reference` and `observation_stride` for images."
+            )
+        for name, value in filled.items():
+            setattr(self, name, value)
+        kept = [
+            name for name in (*WINDOW_FIELDS, *IMAGE_FIELDS) if name not in filled and getattr(self, name) is not None
+        ]
+        _LOGGER.info(
+            "RFMP training recipe '%s' (%s): %s%s",
+            self.training_recipe,
+            recipe.reason,
+            ", ".join(f"{name}={value}" for name, value in filled.items()) or "nothing to fill",
+            f"; kept from the config: {', '.join(kept)}" if kept else "",
+        )
+        with config_errors_logged("RFMPConfig"):
+            self.check_settings()
+
     def check_settings(self) -> None:
         """Raise ValueError naming the first setting that is invalid (the policy checks again before sampling)."""
         check_numeric_settings(dataclass_settings(self), SETTING_INTERVALS)
         if self.manifold is not None:
             parse_manifold_spec(self.manifold)
-        if self.context_window % self.observation_stride:
+        if self.resize_shape is not None and len(self.resize_shape) != 2:
+            raise ValueError(f"`resize_shape` must be a (height, width) pair. Got {self.resize_shape}.")
+        if self.training_recipe not in TRAINING_RECIPES:
+            raise ValueError(f"`training_recipe` must be one of {TRAINING_RECIPES}. Got '{self.training_recipe}'.")
+        if self.observation_stride is not None and self.context_window % self.observation_stride:
             raise ValueError(
                 f"`context_window` ({self.context_window}) must be a multiple of `observation_stride` "
                 f"({self.observation_stride}): context frames lie on the stride's grid."
@@ -432,6 +502,7 @@ class RFMPConfig(PreTrainedConfig):
 
     @property
     def observation_delta_indices(self) -> list:
+        self.resolve_training_recipe()
         # `references_per_sample` references `observation_stride` frames apart, the last one `references_past_end`
         # steps after the sampled frame, the first one with `context_window` frames behind it.
         stride, last_reference = self.observation_stride, self.references_past_end
@@ -440,6 +511,7 @@ class RFMPConfig(PreTrainedConfig):
 
     @property
     def action_delta_indices(self) -> list:
+        self.resolve_training_recipe()
         # Every frame from the first reference to the end of the last reference's chunk.
         first_reference = self.references_past_end - self.observation_stride * (self.references_per_sample - 1)
         return list(range(first_reference, self.references_past_end + self.horizon))

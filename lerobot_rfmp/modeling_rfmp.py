@@ -36,6 +36,9 @@ STRUCTURAL_SETTINGS = (
     "image_feature_dim",
     "spatial_softmax_num_keypoints",
     "image_encoder_stages",
+    "resize_shape",
+    "crop_ratio",
+    "use_separate_rgb_encoder_per_camera",
     "hidden_dim",
     "num_layers",
     "euclidean_base_sigma",
@@ -77,6 +80,7 @@ class RFMPPolicy(PreTrainedPolicy):
         """
         _require_rfmp_config(config)
         config.resolve_manifold(dataset_meta)
+        config.resolve_training_recipe()
         super().__init__(config)
         config.validate_features()
         self.config = config
@@ -487,15 +491,26 @@ class RFMPModel(nn.Module):
         self.uses_state = config.robot_state_feature is not None and (config.use_state or not config.image_features)
         self.image_keys = list(config.image_features)
         self.observation_keys = self.image_keys + ([OBS_STATE] if self.uses_state else [])
-        self.image_encoder = None
+        self.image_encoder = None  # one encoder shared by every camera
+        self.camera_encoders = None  # or one per camera (`use_separate_rgb_encoder_per_camera`)
         if self.image_keys:
-            self.image_encoder = ImageEncoder(
-                tuple(config.image_features[self.image_keys[0]].shape),
-                config.spatial_softmax_num_keypoints,
-                config.image_feature_dim,
-                stages=config.image_encoder_stages,
-                pretrained_weights=None if _LOADING_CHECKPOINT.get() else config.pretrained_backbone_weights,
-            )
+            encoders = [
+                ImageEncoder(
+                    tuple(config.image_features[self.image_keys[0]].shape),
+                    config.spatial_softmax_num_keypoints,
+                    config.image_feature_dim,
+                    stages=config.image_encoder_stages,
+                    pretrained_weights=None if _LOADING_CHECKPOINT.get() else config.pretrained_backbone_weights,
+                    resize_shape=config.resize_shape,
+                    crop_ratio=config.crop_ratio,
+                    crop_is_random=config.crop_is_random,
+                )
+                for _ in (self.image_keys if config.use_separate_rgb_encoder_per_camera else self.image_keys[:1])
+            ]
+            if config.use_separate_rgb_encoder_per_camera:
+                self.camera_encoders = nn.ModuleList(encoders)
+            else:
+                self.image_encoder = encoders[0]
             warn_of_emulated_bfloat16(config.use_amp, config.device)
         self.feature_dim = len(self.image_keys) * config.image_feature_dim + (
             config.robot_state_feature.shape[0] if self.uses_state else 0
@@ -518,13 +533,23 @@ class RFMPModel(nn.Module):
 
         images_encoded: the image entries already hold their `image_encoder` features (..., image_feature_dim).
         """
-        parts = [frames[key] if images_encoded else self.image_encoder(frames[key]) for key in self.image_keys]
+        parts = [
+            frames[key] if images_encoded else self.encode_images(key, frames[key], generator)
+            for key in self.image_keys
+        ]
         if self.uses_state:
             parts.append(self.perturb_states(frames[OBS_STATE], generator) if perturb else frames[OBS_STATE])
         if len(parts) == 1:
             return parts[0]
         leading = torch.broadcast_shapes(*(part.shape[:-1] for part in parts))
         return torch.cat([part.expand(*leading, part.shape[-1]) for part in parts], dim=-1)
+
+    def encode_images(self, key: str, images: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """Features (..., image_feature_dim) of one camera's frames (..., 3, H, W), by its encoder."""
+        encoder = (
+            self.image_encoder if self.camera_encoders is None else self.camera_encoders[self.image_keys.index(key)]
+        )
+        return encoder(images, generator)
 
     def perturb_states(self, states: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """Observed states moved by `state_noise_std` along the manifold, so the policy learns to steer back."""
@@ -558,7 +583,11 @@ class RFMPModel(nn.Module):
         # they outnumber the window's frames (many references per window), every frame of the window.
         images_encoded = self.encodes_whole_window(batch[f"{self.observation_keys[0]}_is_pad"].shape[1])
         samples = build_training_samples(
-            batch, self.config, self.observation_keys, generator, self.image_encoder if images_encoded else None
+            batch,
+            self.config,
+            self.observation_keys,
+            generator,
+            (lambda key, images: self.encode_images(key, images, generator)) if images_encoded else None,
         )
         # Each draw gets its own state noise.
         context = self.encode_observations(

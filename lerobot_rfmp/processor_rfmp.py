@@ -15,6 +15,7 @@ and for the overrides `lerobot-train` gives it when it starts from a checkpoint;
 steps, which keep the statistics they were saved with (also when fine-tuning a checkpoint on another dataset).
 """
 
+import copy
 from dataclasses import dataclass
 from typing import Any
 
@@ -122,9 +123,11 @@ def make_rfmp_pre_post_processors(
     """Rename -> add batch dim -> device -> normalize (-> per-factor normalize); post: (per-factor unnormalize ->)
     unnormalize -> cpu.
 
-    The config's manifold is resolved first (`RFMPConfig.resolve_manifold`, with `dataset_meta` where given), so
-    that the normalization follows it; a policy built before resolves it the same way.
+    The normalization follows the manifold, resolved on a copy of the config (`RFMPConfig.resolve_manifold`, with
+    `dataset_meta` where given): the caller's config is left as it is, so that a policy built from it afterwards
+    still takes the dataset's declaration.
     """
+    config = copy.deepcopy(config)
     config.resolve_manifold(dataset_meta)
     if config.start_from_state and dataset_stats is not None:
         check_state_normalized_as_action(config, dataset_stats)

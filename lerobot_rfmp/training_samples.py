@@ -46,13 +46,14 @@ def build_training_samples(
     config: RFMPConfig,
     observation_keys: Sequence[str],
     generator: torch.Generator | None = None,
-    encode_images: Callable[[Tensor], Tensor] | None = None,
+    encode_images: Callable[[str, Tensor], Tensor] | None = None,
 ) -> TrainingSamples:
     """The training samples of a batch of windows (shapes in `RFMPPolicy.forward`); draws the context gaps.
 
     observation_keys: the observation features to gather, as the model conditions on them.
-    encode_images: when given, every image frame of the windows is encoded with it first, and the samples hold
-        image features instead of frames (cheaper when the samples use more frames than a window holds).
+    encode_images: when given, every image frame of the windows is encoded with it first (it takes the feature's
+        key and its frames), and the samples hold image features instead of frames (cheaper when the samples use
+        more frames than a window holds).
     """
     obs_pad = batch[f"{observation_keys[0]}_is_pad"]
     batch_size, num_refs, num_draws = obs_pad.shape[0], config.references_per_sample, config.samples_per_reference
@@ -71,7 +72,7 @@ def build_training_samples(
     gap = sample_context_gap(num_previous.unsqueeze(-1).expand(-1, -1, num_draws), num_context, generator)
 
     if encode_images is not None:
-        frames.update({key: encode_images(value) for key, value in frames.items() if key != OBS_STATE})
+        frames.update({key: encode_images(key, value) for key, value in frames.items() if key != OBS_STATE})
     batch_index = torch.arange(batch_size, device=device).view(-1, 1, 1)
     context = {key: value[batch_index, positions.view(1, -1, 1) - gap] for key, value in frames.items()}
     reference = {

@@ -61,6 +61,9 @@ class ImageEncoder(nn.Module):
         stages: Residual stages of ResNet-18 kept, 1 to 4 (4: the whole trunk).
         pretrained_weights: Optional path of a local torchvision ResNet-18 state dict; its BatchNorm entries are
             skipped, since the trunk has GroupNorm instead.
+        resize_shape: (height, width) the frames are resized to first; None keeps their size.
+        crop_ratio: The crop's share of the (resized) height and width; None or 1 crops nothing.
+        crop_is_random: Crop at a random place in training mode; at the centre in eval mode.
     """
 
     def __init__(
@@ -70,8 +73,17 @@ class ImageEncoder(nn.Module):
         feature_dim: int,
         stages: int = 4,
         pretrained_weights: str | Path | None = None,
+        resize_shape: tuple[int, int] | None = None,
+        crop_ratio: float | None = None,
+        crop_is_random: bool = True,
     ):
         super().__init__()
+        self.image_shape = tuple(image_shape)
+        self.resize_shape = tuple(resize_shape) if resize_shape is not None else None
+        size = self.resize_shape or self.image_shape[1:]
+        ratio = 1.0 if crop_ratio is None else crop_ratio
+        self.crop_shape = (max(1, int(size[0] * ratio)), max(1, int(size[1] * ratio))) if ratio < 1 else None
+        self.crop_is_random = crop_is_random
         resnet = torchvision.models.resnet18(weights=None, norm_layer=_group_norm)
         if pretrained_weights is not None:
             state = torch.load(pretrained_weights, map_location="cpu", weights_only=True)
@@ -83,15 +95,32 @@ class ImageEncoder(nn.Module):
         # The stem (conv1, norm, ReLU, max pool), then `stages` of layer1 ... layer4; never avgpool and fc.
         self.trunk = nn.Sequential(*list(resnet.children())[: 4 + stages])
         with torch.no_grad():
-            _, channels, height, width = self.trunk(torch.zeros(1, *image_shape)).shape
+            _, channels, height, width = self.trunk(torch.zeros(1, 3, *(self.crop_shape or size))).shape
         self.pool = SpatialSoftmax(channels, num_keypoints, height, width)
         self.head = nn.Sequential(nn.Linear(2 * num_keypoints, feature_dim), nn.ReLU())
-        self.image_shape = tuple(image_shape)
 
-    def forward(self, images: Tensor) -> Tensor:
-        """Under autocast (mixed precision) the trunk runs in the lower precision, the keypoints in float32."""
+    def preprocess(self, images: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """Frames (N, 3, H, W) resized to `resize_shape` and cropped: one random place per call in training, as
+        Diffusion Policy's random crop of a batch, the centre at inference."""
+        if self.resize_shape is not None and tuple(images.shape[-2:]) != self.resize_shape:
+            images = nn.functional.interpolate(images, size=self.resize_shape, mode="bilinear", antialias=True)
+        if self.crop_shape is None:
+            return images
+        (height, width), (crop_h, crop_w) = images.shape[-2:], self.crop_shape
+        if self.training and self.crop_is_random:
+            offsets = torch.randint(0, 2**31, (2,), generator=generator, device=generator.device if generator else None)
+            top, left = int(offsets[0]) % (height - crop_h + 1), int(offsets[1]) % (width - crop_w + 1)
+        else:
+            top, left = (height - crop_h) // 2, (width - crop_w) // 2
+        return images[..., top : top + crop_h, left : left + crop_w]
+
+    def forward(self, images: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """Under autocast (mixed precision) the trunk runs in the lower precision, the keypoints in float32.
+
+        generator: the draws of the random crop in training (the policy's seeded training generator).
+        """
         leading = images.shape[:-3]
-        maps = self.trunk(images.reshape(-1, *self.image_shape))
+        maps = self.trunk(self.preprocess(images.reshape(-1, *self.image_shape), generator))
         with torch.autocast(maps.device.type, enabled=False):
             keypoints = self.pool(maps.float())
             return self.head(keypoints.flatten(1)).view(*leading, -1)

@@ -101,7 +101,8 @@ def test_the_whole_window_is_encoded_once_when_asked():
     }
     encoded = []
 
-    def encoder(frames):
+    def encoder(key, frames):
+        assert key == "observation.image"
         encoded.append(frames.shape)
         return frames.expand(*frames.shape[:-1], 4) * 10
 

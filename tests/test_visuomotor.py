@@ -25,7 +25,10 @@ def visuomotor_config(with_state=True, **kwargs) -> RFMPConfig:
             "device": "cpu",
             "input_features": inputs,
             "output_features": {"action": PolicyFeature(FeatureType.ACTION, (3,))},
+            # Every window field set: the config's own recipe ("custom"), as the tests below size their windows.
             "references_per_sample": 2,
+            "samples_per_reference": 3,
+            "observation_stride": 1,
             "context_window": 6,
             "references_past_end": 2,
             **kwargs,
