@@ -58,3 +58,14 @@ def rfmp_checkpoint(tmp_path_factory, sshape_dataset) -> Callable[[str], Path]:
         return trained[manifold]
 
     return get
+
+
+@pytest.fixture(scope="session")
+def robot_dataset(tmp_path_factory) -> Path:
+    """The root of a small recording shaped like a user's robot (two RGB cameras at 96x96, six joints), written with
+    LeRobot's API once per worker (tests only read it)."""
+    from lerobot_rfmp.experiments.robot_dataset import write_robot_dataset
+
+    root = tmp_path_factory.mktemp("datasets") / "robot"
+    write_robot_dataset(root, episodes=3, frames=40)
+    return root
