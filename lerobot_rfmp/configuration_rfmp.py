@@ -48,6 +48,7 @@ SAMPLING_SETTINGS = (
 )
 
 TRAINING_RECIPES = (None, "state", "visuomotor", "custom")
+IMAGE_ENCODER_DTYPES = (None, "float32", "bfloat16", "auto")
 
 # The valid values of RFMPConfig's numeric fields; every other number only has to be finite.
 SETTING_INTERVALS = {
@@ -176,6 +177,11 @@ class RFMPConfig(PreTrainedConfig):
             (with `crop_is_random`), the centre crop at inference, as Diffusion Policy's `crop_ratio`; 1 crops
             nothing. None: the training recipe's (where a config sets every window field itself, no crop).
         crop_is_random: Crop at a random place in training (always at the centre at inference).
+        image_encoder_dtype: The precision of the image encoder's trunk: "float32", "bfloat16", or "auto":
+            bfloat16 where the device computes it (a CPU with AVX512-BF16 or AMX, a CUDA device with bfloat16
+            support), float32 elsewhere, decided on the machine that runs the policy. The keypoints, the vector field
+            and the solve stay in float32. None: the training recipe's (where a config sets every window field
+            itself, float32). LeRobot's `use_amp` still puts the whole forward pass under its autocast.
         use_separate_rgb_encoder_per_camera: One image encoder per camera instead of one shared by all cameras.
         training_recipe: Which default recipe filled the fields left at None (`lerobot_rfmp.training_recipe`),
             chosen from the inputs when the training window is first needed: "state" (long windows of consecutive
@@ -271,6 +277,7 @@ class RFMPConfig(PreTrainedConfig):
     resize_shape: tuple[int, int] | None = None
     crop_ratio: float | None = None
     crop_is_random: bool = True
+    image_encoder_dtype: str | None = None
     use_separate_rgb_encoder_per_camera: bool = False
     training_recipe: str | None = None
 
@@ -419,6 +426,10 @@ class RFMPConfig(PreTrainedConfig):
             parse_manifold_spec(self.manifold)
         if self.resize_shape is not None and len(self.resize_shape) != 2:
             raise ValueError(f"`resize_shape` must be a (height, width) pair. Got {self.resize_shape}.")
+        if self.image_encoder_dtype not in IMAGE_ENCODER_DTYPES:
+            raise ValueError(
+                f"`image_encoder_dtype` must be one of {IMAGE_ENCODER_DTYPES}. Got '{self.image_encoder_dtype}'."
+            )
         if self.training_recipe not in TRAINING_RECIPES:
             raise ValueError(f"`training_recipe` must be one of {TRAINING_RECIPES}. Got '{self.training_recipe}'.")
         if self.observation_stride is not None and self.context_window % self.observation_stride:

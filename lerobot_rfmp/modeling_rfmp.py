@@ -21,7 +21,7 @@ from .geometry.chunk_continuation import blend_toward, prefix_weights, smooth_ch
 from .training_samples import build_training_samples, sample_context_gap
 from .validation import config_errors_logged
 from .vector_field import MLPVectorField
-from .vision import ImageEncoder, warn_of_emulated_bfloat16
+from .vision import ImageEncoder, encoder_autocast_dtype, warn_of_emulated_bfloat16
 
 # Config fields the networks, the base distribution and the history are built from: a built policy refuses changes
 # to them (the sampling settings, `configuration_rfmp.SAMPLING_SETTINGS`, may change).
@@ -549,7 +549,12 @@ class RFMPModel(nn.Module):
         encoder = (
             self.image_encoder if self.camera_encoders is None else self.camera_encoders[self.image_keys.index(key)]
         )
-        return encoder(images, generator)
+        dtype = encoder_autocast_dtype(self.config.image_encoder_dtype, images.device)
+        if dtype is None:
+            return encoder(images, generator)
+        # The trunk in bfloat16; the encoder's keypoints and head leave autocast themselves (`ImageEncoder.forward`).
+        with torch.autocast(images.device.type, dtype=dtype):
+            return encoder(images, generator)
 
     def perturb_states(self, states: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """Observed states moved by `state_noise_std` along the manifold, so the policy learns to steer back."""

@@ -24,23 +24,24 @@ _LOGGER = logging.getLogger(__name__)
 
 # The fields a recipe chooses (None in a config: not set by the user).
 WINDOW_FIELDS = ("references_per_sample", "samples_per_reference", "observation_stride")
-IMAGE_FIELDS = ("image_encoder_stages", "resize_shape", "crop_ratio")
+IMAGE_FIELDS = ("image_encoder_stages", "resize_shape", "crop_ratio", "image_encoder_dtype")
 
 STATE_RECIPE = {"references_per_sample": 150, "samples_per_reference": 3, "observation_stride": 1}
 """Consecutive references, so that one loaded window yields many chunks (a window of states costs little)."""
 
 # Visuomotor: the images are resized so that their shorter side is at most this many pixels, then cropped to
 # CROP_RATIO of it (randomly in training, at the centre at inference, as Diffusion Policy does).
-WORKING_SHORT_SIDE = 72
+WORKING_SHORT_SIDE = 64
 CROP_RATIO = 0.9
-# Cropped pixels encoded per training window, all cameras together: about nine 64x64 frames of two cameras. The
-# encoder's cost grows with the pixels, so the frames per window shrink with more cameras and larger images.
-WINDOW_PIXEL_BUDGET = 9 * 2 * 64 * 64
+# Cropped pixels encoded per training window, all cameras together: nine 57x57 crops of two cameras. The encoder's
+# cost grows with the pixels, so the frames per window shrink with more cameras and larger images.
+WINDOW_PIXEL_BUDGET = 9 * 2 * 57 * 57
 FRAMES_PER_WINDOW = (6, 40)  # the fewest and the most observations per window per camera
 CONTEXT_FRAMES = 5  # context observations behind the first reference: `context_window` / `observation_stride`
 MIN_REFERENCES = 2
 DRAWS_PER_REFERENCE = 12  # few references per window, so each gets many (flow time, base sample, context) draws
-ENCODER_STAGES = 2  # ResNet-18 cut after stage 2: an 8x8 map on 64x64 crops, a fraction of the full trunk's cost
+ENCODER_STAGES = 2  # ResNet-18 cut after stage 2: an 8x8 map on 57x57 crops, a fraction of the full trunk's cost
+ENCODER_DTYPE = "auto"  # bfloat16 where the device computes it (`vision.encoder_autocast_dtype`)
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,7 @@ def choose_recipe(image_shapes: Mapping[str, tuple[int, ...]], context_window: i
         "image_encoder_stages": ENCODER_STAGES,
         "resize_shape": resize,
         "crop_ratio": CROP_RATIO,
+        "image_encoder_dtype": ENCODER_DTYPE,
     }
     reason = (
         f"{cameras} camera{'s' if cameras > 1 else ''} at {height}x{width}: frames resized to {resize[0]}x{resize[1]}"

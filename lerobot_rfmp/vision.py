@@ -24,6 +24,19 @@ def cpu_computes_bfloat16() -> bool:
     return torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
 
 
+def encoder_autocast_dtype(setting: str | None, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype of the encoder's trunk for `RFMPConfig.image_encoder_dtype` on `device`; None: float32."""
+    if setting == "bfloat16":
+        return torch.bfloat16
+    if setting != "auto":
+        return None
+    if device.type == "cpu":
+        return torch.bfloat16 if cpu_computes_bfloat16() else None
+    if device.type == "cuda":
+        return torch.bfloat16 if torch.cuda.is_bf16_supported() else None
+    return None
+
+
 def warn_of_emulated_bfloat16(use_amp: bool, device: str | None) -> None:
     """A warning where LeRobot's `use_amp` would run the encoder in bfloat16 on a CPU that emulates it."""
     if use_amp and torch.device(device or "cpu").type == "cpu" and not cpu_computes_bfloat16():

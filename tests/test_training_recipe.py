@@ -12,6 +12,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy, make_pre_post_processors
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+from lerobot_rfmp import vision
 from lerobot_rfmp.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.modeling_rfmp import RFMPPolicy
 from lerobot_rfmp.training_recipe import STATE_RECIPE, WINDOW_PIXEL_BUDGET, choose_recipe
@@ -47,17 +48,17 @@ def test_a_state_policy_keeps_the_state_recipe():
 def test_cameras_give_the_visuomotor_recipe_sized_by_their_number_and_resolution():
     two = choose_recipe({"a": (3, 96, 96), "b": (3, 96, 96)}, context_window=50)
     assert two.name == "visuomotor"
-    assert two.values["resize_shape"] == (72, 72) and two.values["observation_stride"] == 10
+    assert two.values["resize_shape"] == (64, 64) and two.values["observation_stride"] == 10
     # Larger frames are resized to the same working size; more cameras or wider frames: fewer per window.
     assert choose_recipe({"a": (3, 224, 224), "b": (3, 224, 224)}, 50).values == two.values
     three = choose_recipe({key: (3, 96, 96) for key in "abc"}, 50).values
     wide = choose_recipe({"a": (3, 480, 640), "b": (3, 480, 640)}, 50).values
-    assert wide["resize_shape"] == (72, 96)
+    assert wide["resize_shape"] == (64, 85)
     for values in (three, wide):
         assert values["references_per_sample"] < two.values["references_per_sample"]
     # The encoded pixels per window stay within the budget (the fewest frames excepted).
     window = two.values["references_per_sample"] + 50 // two.values["observation_stride"]
-    assert 2 * window * 64 * 64 <= WINDOW_PIXEL_BUDGET
+    assert 2 * window * 57 * 57 <= WINDOW_PIXEL_BUDGET
     small = choose_recipe({"a": (3, 48, 48)}, 50).values
     assert small["resize_shape"] == (48, 48)  # never enlarged
     assert choose_recipe({"a": (3, 96, 96)}, 7).values["observation_stride"] == 7  # a divisor of the window
@@ -68,7 +69,7 @@ def test_the_recipe_fills_only_the_fields_left_unset():
     policy = RFMPPolicy(config)
     assert config.training_recipe == "visuomotor"
     assert config.references_per_sample == 5 and config.crop_ratio == 1.0  # the user's
-    assert config.observation_stride == 10 and config.resize_shape == (72, 72)  # the recipe's
+    assert config.observation_stride == 10 and config.resize_shape == (64, 64)  # the recipe's
     assert policy.model.image_encoder.crop_shape is None
     assert config.observation_delta_indices == list(range(100 - 10 * 9, 101, 10))
 
@@ -77,7 +78,7 @@ def test_a_config_that_sets_its_window_keeps_its_frames_as_they_are():
     config = camera_config(references_per_sample=4, samples_per_reference=2, observation_stride=5)
     policy = RFMPPolicy(config)
     assert config.training_recipe == "custom"
-    assert config.resize_shape is None and config.crop_ratio is None
+    assert config.resize_shape is None and config.crop_ratio is None and config.image_encoder_dtype is None
     assert policy.model.image_encoder.crop_shape is None and policy.model.image_encoder.resize_shape is None
 
 
@@ -102,6 +103,18 @@ def test_frames_are_resized_and_cropped_at_random_in_training_and_at_the_centre_
     encoder.eval()
     resized = torch.nn.functional.interpolate(images, size=(72, 72), mode="bilinear", antialias=True)
     torch.testing.assert_close(encoder.preprocess(images), resized[..., 4:68, 4:68])
+
+
+def test_the_encoder_runs_in_bfloat16_only_where_the_device_computes_it(monkeypatch):
+    cpu = torch.device("cpu")
+    assert vision.encoder_autocast_dtype("float32", cpu) is None and vision.encoder_autocast_dtype(None, cpu) is None
+    assert vision.encoder_autocast_dtype("bfloat16", cpu) is torch.bfloat16
+    for computes, expected in ((True, torch.bfloat16), (False, None)):
+        monkeypatch.setattr(vision, "cpu_computes_bfloat16", lambda computes=computes: computes)
+        assert vision.encoder_autocast_dtype("auto", cpu) is expected
+    policy = RFMPPolicy(camera_config(image_encoder_dtype="bfloat16"))
+    features = policy.model.encode_images("observation.images.camera_0", torch.rand(2, 3, 96, 96))
+    assert features.dtype == torch.float32 and features.shape == (2, policy.config.image_feature_dim)
 
 
 def test_one_encoder_per_camera_when_asked():
@@ -146,7 +159,7 @@ def test_lerobot_train_on_a_two_camera_recording_takes_the_visuomotor_recipe(rob
     assert "RFMP training recipe 'visuomotor' (2 cameras at 96x96" in log
     model_dir = output_dir / "checkpoints" / "last" / "pretrained_model"
     saved = json.loads((model_dir / "config.json").read_text())
-    assert saved["training_recipe"] == "visuomotor" and saved["resize_shape"] == [72, 72]
+    assert saved["training_recipe"] == "visuomotor" and saved["resize_shape"] == [64, 64]
     policy = RFMPPolicy.from_pretrained(model_dir).eval()
     frame = {f"observation.images.camera_{index}": torch.rand(1, 3, 96, 96) for index in range(2)}
     frame[OBS_STATE] = torch.zeros(1, 6)

@@ -180,6 +180,8 @@ def policy_model_card(
                 [
                     ("Steps", cfg.steps),
                     ("Batch size", cfg.batch_size),
+                    ("Training recipe", config.training_recipe),
+                    ("Observations per window, frames apart", config.observation_stride),
                     ("Reference frames per sample", config.references_per_sample),
                     ("Draws per reference", config.samples_per_reference),
                     ("Seed", cfg.seed),

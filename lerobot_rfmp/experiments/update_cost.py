@@ -1,0 +1,121 @@
+"""The cost of one training update on a recording shaped like a user's robot: `lerobot-train` of RFMP at its
+defaults (and, optionally, LeRobot's diffusion policy at its own) on a dataset written with LeRobot's API, as the
+`updt_s` and `data_s` that LeRobot's training log reports."""
+
+import json
+import platform
+import re
+import statistics
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+
+from ..vision import cpu_computes_bfloat16
+from .commands import run_command
+from .robot_dataset import write_robot_dataset
+
+# LeRobot's training log line: "... updt_s:0.456 data_s:0.012".
+LOG_TIMES = re.compile(r"updt_s:([0-9.]+) data_s:([0-9.]+)")
+# The flags each policy needs here besides its defaults: nothing is downloaded, so DP's backbone starts from random
+# weights with GroupNorm (its pretrained BatchNorm statistics are not available).
+POLICY_FLAGS = {
+    "rfmp": ["--policy.type=rfmp"],
+    # LeRobot's mixed precision: the image encoder in bfloat16, worth it only where the CPU computes bfloat16.
+    "rfmp-bf16": ["--policy.type=rfmp", "--policy.use_amp=true"],
+    "diffusion": [
+        "--policy.type=diffusion",
+        "--policy.pretrained_backbone_weights=null",
+        "--policy.use_group_norm=true",
+    ],
+}
+
+
+@dataclass
+class UpdateCost:
+    policy: str
+    steps: int
+    batch_size: int
+    update_s: list[float]  # `updt_s` of each log line after the first (the first holds the warm-up)
+    data_s: list[float]
+    wall_s: float
+
+    @property
+    def median_update_s(self) -> float:
+        return statistics.median(self.update_s)
+
+
+def machine() -> dict:
+    """The CPU the numbers come from: its model, and whether it computes bfloat16."""
+    model = next(
+        (
+            line.split(":", 1)[1].strip()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if "model name" in line
+        ),
+        platform.processor(),
+    )
+    return {"cpu": model, "bfloat16_arithmetic": cpu_computes_bfloat16(), "threads": torch.get_num_threads()}
+
+
+def measure_update_cost(
+    policy: str, dataset_root: Path, output_dir: Path, steps: int, log_freq: int, batch_size: int, lerobot_train: str
+) -> UpdateCost:
+    """Run `lerobot-train` for `steps` updates and read its logged update and data times."""
+    log = output_dir / f"{policy}.log"
+    start = time.perf_counter()
+    run_command(
+        [
+            lerobot_train,
+            *POLICY_FLAGS[policy],
+            "--dataset.repo_id=local/robot",
+            f"--dataset.root={dataset_root}",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            f"--steps={steps}",
+            f"--batch_size={batch_size}",
+            f"--log_freq={log_freq}",
+            f"--save_freq={steps}",
+            "--save_checkpoint=false",
+            "--num_workers=1",
+            "--env_eval_freq=0",
+            "--wandb.enable=false",
+            f"--output_dir={output_dir / policy}",
+        ],
+        log,
+    )
+    wall = time.perf_counter() - start
+    times = [(float(update), float(data)) for update, data in LOG_TIMES.findall(log.read_text(errors="replace"))]
+    if len(times) < 2:
+        raise RuntimeError(f"{log} holds {len(times)} timed log lines; run more steps than --log-freq twice.")
+    return UpdateCost(policy, steps, batch_size, [u for u, _ in times[1:]], [d for _, d in times[1:]], wall)
+
+
+def write_report(results: list[UpdateCost], dataset: dict, output: Path) -> dict:
+    """The results as JSON beside the machine and the dataset; returns what was written."""
+    report = {
+        "date": time.strftime("%Y-%m-%d"),
+        "machine": machine(),
+        "dataset": dataset,
+        "results": [asdict(result) | {"median_update_s": result.median_update_s} for result in results],
+    }
+    output.write_text(json.dumps(report, indent=2))
+    return report
+
+
+def prepare_dataset(root: Path, cameras: int, height: int, width: int, use_videos: bool) -> dict:
+    """Write the recording (unless it is there) and return its description."""
+    description = {
+        "cameras": cameras,
+        "height": height,
+        "width": width,
+        "joints": 6,
+        "episodes": 8,
+        "frames": 90,
+        "fps": 30,
+        "videos": use_videos,
+    }
+    if not (root / "meta" / "info.json").is_file():
+        write_robot_dataset(root, cameras=cameras, height=height, width=width, use_videos=use_videos)
+    return description
