@@ -11,6 +11,7 @@ from lerobot_rfmp.datasets import convert_lasa as convert_module
 from lerobot_rfmp.datasets.convert_lasa import convert_lasa, main
 from lerobot_rfmp.datasets.feature_manifolds import commanded_feature, feature_manifold
 from lerobot_rfmp.lasa import MANIFOLDS, load_demonstrations, render_observation_image
+from lerobot_rfmp.lasa.rendering import render_camera
 
 
 @pytest.fixture(scope="module", params=MANIFOLDS)
@@ -141,3 +142,29 @@ def test_state_only_dataset_with_an_environment_state_copy(tmp_path):
     assert "observation.image" not in dataset.features
     frame = dataset[10]
     np.testing.assert_array_equal(frame["observation.environment_state"].numpy(), frame["observation.state"].numpy())
+
+
+def test_cameras_replace_the_picture_with_rgb_views_of_the_chosen_size(tmp_path):
+    root = convert_lasa("Sshape", "euclidean", tmp_path / "cams", cameras=("full", "wrist"), image_size=16)
+    dataset = LeRobotDataset("local/cams", root=root)
+    assert "observation.image" not in dataset.meta.features
+    assert tuple(dataset.meta.features["observation.images.wrist"]["shape"]) == (16, 16, 3)
+    demos = load_demonstrations("Sshape", "euclidean").positions
+    frame = dataset[210]  # episode 1, step 10
+    expected = render_camera(demos[1, :11].astype(np.float32), "euclidean", demos, "wrist", 16)
+    np.testing.assert_array_equal((frame["observation.images.wrist"] * 255).round().byte().permute(1, 2, 0), expected)
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["--cameras", "full", "--no-images"], "--cameras are pictures: leave out --no-images"),
+        (["--cameras", "full", "--image-size", "2"], "`image_size` must be an integer of at least 8"),
+        (["--cameras", "full", "full"], "distinct cameras among"),
+    ],
+)
+def test_bad_camera_arguments_are_named_before_converting(tmp_path, capsys, arguments, message):
+    with pytest.raises(SystemExit):
+        main(["--shape", "Sshape", "--manifold", "sphere", "--root", str(tmp_path / "out"), *arguments])
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

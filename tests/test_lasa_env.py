@@ -7,6 +7,7 @@ from gymnasium.utils.env_checker import check_env
 
 from lerobot_rfmp.envs import LASA_GYM_ID, LasaEnv, LasaEnvConfig
 from lerobot_rfmp.lasa import MANIFOLDS, load_demonstrations, render_observation_image
+from lerobot_rfmp.lasa.rendering import render_camera
 
 
 def replay(env: LasaEnv, demo: np.ndarray, n_steps: int):
@@ -235,3 +236,28 @@ def test_environment_state_is_a_copy_of_the_position():
     config = LasaEnvConfig(obs_type="environment_state_agent_pos")
     assert config.features["environment_state"].shape == (2,)
     assert config.features_map["environment_state"] == "observation.environment_state"
+
+
+@pytest.mark.parametrize("manifold", MANIFOLDS)
+def test_cameras_match_the_dataset_pictures(manifold):
+    env = LasaEnv(manifold=manifold, obs_type="pixels_agent_pos", cameras=("full", "wrist"), image_size=32)
+    check_env(env.unwrapped, skip_render_check=True)
+    positions = load_demonstrations("Sshape", manifold).positions
+    states = positions[2].astype(np.float32)
+    observation, _ = env.reset(seed=2)
+    assert set(observation["pixels"]) == {"full", "wrist"} and observation["pixels"]["full"].shape == (32, 32, 3)
+    pictures = [observation["pixels"]] + [result[0]["pixels"] for result in replay(env, positions[2], 60)]
+    for k in (0, 60):
+        for camera in ("full", "wrist"):
+            expected = render_camera(states[: k + 1], manifold, positions, camera, 32)
+            np.testing.assert_array_equal(pictures[k][camera], expected)
+
+
+def test_cameras_through_lerobots_env_config():
+    config = LasaEnvConfig(manifold="sphere", obs_type="pixels", cameras=["full", "wrist"], image_size=64)
+    assert config.features["pixels/wrist"].shape == (64, 64, 3)
+    assert config.features_map["pixels/full"] == "observation.images.full"
+    with pytest.raises(ValueError, match="`cameras` are seen with `obs_type` pixels or pixels_agent_pos"):
+        LasaEnvConfig(obs_type="state", cameras=["full"])
+    with pytest.raises(ValueError, match="distinct cameras among"):
+        LasaEnv(obs_type="pixels", cameras=("side",))

@@ -1,9 +1,10 @@
-"""The observation image and the scene renderer."""
+"""The observation image, the RGB cameras and the scene renderer."""
 
 import numpy as np
 import pytest
 
 from lerobot_rfmp.lasa import MANIFOLDS, load_demonstrations, render_observation_image, render_scene
+from lerobot_rfmp.lasa.rendering import check_camera_names, render_camera
 
 
 @pytest.fixture(params=MANIFOLDS)
@@ -71,3 +72,28 @@ def test_scene(sshape, size):
 def test_unknown_manifold():
     with pytest.raises(ValueError, match="Unknown manifold"):
         render_observation_image(np.zeros((2, 2)), "torus", np.zeros((1, 2, 2)))
+
+
+@pytest.mark.parametrize("manifold", MANIFOLDS)
+def test_cameras_see_the_path_in_colour_and_the_wrist_follows_the_current_point(manifold):
+    demos = load_demonstrations("Sshape", manifold).positions
+    path = demos[0, :100]
+    full = render_camera(path, manifold, demos, "full", 96)
+    wrist = render_camera(path, manifold, demos, "wrist", 64)
+    assert full.shape == (96, 96, 3) and wrist.shape == (64, 64, 3) and full.dtype == np.uint8
+    red = lambda picture: (picture[..., 0] > 150) & (picture[..., 1] < 90)  # the current point's marker
+    rows, cols = np.nonzero(red(wrist))
+    assert abs(rows.mean() - 31.5) < 2 and abs(cols.mean() - 31.5) < 2
+    assert red(full).any() and not np.array_equal(full, render_camera(demos[0, :50], manifold, demos, "full", 96))
+    assert render_camera(path, manifold, demos, "full", 224).shape == (224, 224, 3)
+
+
+def test_bad_cameras_are_named():
+    with pytest.raises(ValueError, match="distinct cameras among"):
+        check_camera_names(["full", "top"], 96)
+    with pytest.raises(ValueError, match="distinct cameras among"):
+        check_camera_names(["wrist", "wrist"], 96)
+    with pytest.raises(ValueError, match="`image_size` must be an integer of at least 8"):
+        check_camera_names(["full"], 4)
+    with pytest.raises(ValueError, match="Unknown camera 'top'"):
+        render_camera(np.zeros((1, 2)), "euclidean", np.zeros((1, 2, 2)), "top", 32)

@@ -10,6 +10,9 @@ One episode per demonstration, one frame per step (200):
   three channels, stored as PNG images, so no video codec is needed), left out with `--no-images`: LeRobot loads
   every observation feature at every frame of the window a policy asks for, so a state-based policy trains several
   times faster on a dataset without images. The "orientation" and "pose" datasets are state-only (no pictures);
+- `observation.images.<camera>` instead (with `--cameras full wrist`, R^2 and S^2): RGB pictures at `--image-size`
+  of the cameras of `lerobot_rfmp.lasa.rendering.render_camera` (the whole drawing; a close view centred on the
+  current point), as a robot's cameras would see the motion, the same as the environment's `cameras`;
 - `observation.environment_state` (only with `--environment-state`): a copy of `observation.state`, for policies
   that need an environment state besides the robot state, such as LeRobot's diffusion policy without images;
 - `task`: e.g. "Draw the LASA Sshape on the sphere".
@@ -34,7 +37,7 @@ from pathlib import Path
 import datasets
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_IMAGES, OBS_STATE
 
 from lerobot_rfmp.datasets.feature_manifolds import with_commanded_feature, with_manifold
 from lerobot_rfmp.datasets.writing import DatasetRootError, staged_dataset
@@ -50,7 +53,7 @@ from lerobot_rfmp.lasa import (
 )
 from lerobot_rfmp.lasa.dataset_card import lasa_dataset_card_kwargs
 from lerobot_rfmp.lasa.poses import AXIS_NAMES as POSE_AXIS_NAMES
-from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
+from lerobot_rfmp.lasa.rendering import CAMERAS, OBSERVATION_SIZE, check_camera_names, render_camera
 
 _AXIS_NAMES = {"euclidean": ["x", "y"], "sphere": ["x", "y", "z"], **POSE_AXIS_NAMES}
 
@@ -77,10 +80,17 @@ def _check_images(manifold: str, images: bool | None) -> bool:
     return images
 
 
-def dataset_features(manifold: str, images: bool | None = None, environment_state: bool = False) -> dict[str, dict]:
+def dataset_features(
+    manifold: str,
+    images: bool | None = None,
+    environment_state: bool = False,
+    cameras: tuple[str, ...] | None = None,
+    image_size: int = 96,
+) -> dict[str, dict]:
     """The LeRobot feature specification of a converted LASA dataset; the state and action features declare their
     manifold and the action declares that it commands the state, its next value
-    (`lerobot_rfmp.datasets.feature_manifolds`). `images=None` takes `default_images(manifold)`."""
+    (`lerobot_rfmp.datasets.feature_manifolds`). `images=None` takes `default_images(manifold)`; `cameras` replace
+    the 48x48 picture by RGB cameras of side `image_size`."""
     images = _check_images(manifold, images)
     names = _AXIS_NAMES[manifold]
     vector = {"dtype": "float32", "shape": (len(names),), "names": names}
@@ -88,16 +98,24 @@ def dataset_features(manifold: str, images: bool | None = None, environment_stat
     features = {OBS_STATE: vector, ACTION: with_commanded_feature(vector, OBS_STATE)}
     if environment_state:
         features[OBS_ENV_STATE] = vector
-    if images:
-        features[OBS_IMAGE] = {
-            "dtype": "image",
-            "shape": (OBSERVATION_SIZE, OBSERVATION_SIZE, 3),
-            "names": ["height", "width", "channels"],
-        }
+    pictures = {OBS_IMAGE: OBSERVATION_SIZE} if cameras is None else dict.fromkeys(_camera_keys(cameras), image_size)
+    for key, size in pictures.items() if images else ():
+        features[key] = {"dtype": "image", "shape": (size, size, 3), "names": ["height", "width", "channels"]}
     return features
 
 
-def _add_episodes(dataset: LeRobotDataset, demos: LasaDemonstrations, images: bool, environment_state: bool) -> None:
+def _camera_keys(cameras: tuple[str, ...]) -> list[str]:
+    return [f"{OBS_IMAGES}.{name}" for name in cameras]
+
+
+def _add_episodes(
+    dataset: LeRobotDataset,
+    demos: LasaDemonstrations,
+    images: bool,
+    environment_state: bool,
+    cameras: tuple[str, ...] | None,
+    image_size: int,
+) -> None:
     # The images are drawn from the float32 states, the values the environment observes, so they match its pictures.
     states = demos.positions.astype(np.float32)
     actions = np.concatenate([states[:, 1:], states[:, -1:]], axis=1)
@@ -106,8 +124,11 @@ def _add_episodes(dataset: LeRobotDataset, demos: LasaDemonstrations, images: bo
             frame = {OBS_STATE: state, ACTION: action, "task": demos.task}
             if environment_state:
                 frame[OBS_ENV_STATE] = state
-            if images:
-                frame[OBS_IMAGE] = render_observation_image(episode_states[: k + 1], demos.manifold, demos.positions)
+            path = episode_states[: k + 1]
+            if images and cameras is None:
+                frame[OBS_IMAGE] = render_observation_image(path, demos.manifold, demos.positions)
+            for name, key in zip(cameras or (), _camera_keys(cameras or ()), strict=True):
+                frame[key] = render_camera(path, demos.manifold, demos.positions, name, image_size)
             dataset.add_frame(frame)
         dataset.save_episode()
 
@@ -119,11 +140,14 @@ def convert_lasa(
     repo_id: str | None = None,
     images: bool | None = None,
     environment_state: bool = False,
+    cameras: tuple[str, ...] | list[str] | None = None,
+    image_size: int = 96,
 ) -> Path:
     """Write the LeRobotDataset of `shape` on `manifold` (one of `ALL_MANIFOLDS`) to `root` and return `root`.
 
     `images=False` leaves out `observation.image`, None (the default) keeps it on R^2 and S^2 and leaves it out on
-    "orientation" and "pose", which have no images; `environment_state=True` adds `observation.environment_state`.
+    "orientation" and "pose", which have no images; `environment_state=True` adds `observation.environment_state`;
+    `cameras` ("full", "wrist") replace `observation.image` by RGB cameras of side `image_size`.
 
     The dataset is written to a temporary directory next to `root` and renamed at the end, so a failure leaves
     nothing behind.
@@ -133,10 +157,13 @@ def convert_lasa(
         DatasetRootError: if `root` exists and is not an empty directory, or cannot be created or written.
     """
     demos = load_demonstrations(shape, manifold)
-    images = _check_images(manifold, images)
-    features = dataset_features(manifold, images, environment_state)
+    images = _check_images(manifold, True if cameras else images)
+    cameras = tuple(cameras) if cameras else None
+    if cameras:
+        check_camera_names(cameras, image_size)
+    features = dataset_features(manifold, images, environment_state, cameras, image_size)
     with staged_dataset(root, repo_id or default_repo_id(shape, manifold), demos.fps, features) as (dataset, written):
-        _add_episodes(dataset, demos, images, environment_state)
+        _add_episodes(dataset, demos, images, environment_state, cameras, image_size)
     return written
 
 
@@ -186,6 +213,14 @@ def main(argv: list[str] | None = None) -> None:
         "datasets never have images",
     )
     parser.add_argument(
+        "--cameras",
+        nargs="+",
+        choices=CAMERAS,
+        help="RGB cameras instead of the 48x48 picture: the whole drawing (full) and a close view that follows the "
+        "current point (wrist), as observation.images.<camera>",
+    )
+    parser.add_argument("--image-size", type=int, default=96, help="the cameras' side in pixels (default 96)")
+    parser.add_argument(
         "--environment-state",
         action="store_true",
         help="add observation.environment_state, a copy of the state (for LeRobot's diffusion policy without images)",
@@ -208,10 +243,23 @@ def main(argv: list[str] | None = None) -> None:
             parser.error(str(error))
     datasets.disable_progress_bars()  # one bar per episode from LeRobot's PNG embedding, noise on a terminal
     start = time.perf_counter()
-    args.images = _check_images(args.manifold, args.images)
     try:
-        root = convert_lasa(args.shape, args.manifold, args.root, args.repo_id, args.images, args.environment_state)
-    except DatasetRootError as error:
+        if args.cameras and args.images is False:
+            raise ValueError("--cameras are pictures: leave out --no-images.")
+        args.images = _check_images(args.manifold, True if args.cameras else args.images)
+        if args.cameras:
+            check_camera_names(args.cameras, args.image_size)
+        root = convert_lasa(
+            args.shape,
+            args.manifold,
+            args.root,
+            args.repo_id,
+            args.images,
+            args.environment_state,
+            args.cameras,
+            args.image_size,
+        )
+    except (DatasetRootError, ValueError) as error:
         parser.error(str(error))
     print(
         f"Wrote the LASA {args.shape} on the {args.manifold} manifold to {root} in {time.perf_counter() - start:.1f} s."

@@ -4,13 +4,14 @@ from dataclasses import dataclass, field
 
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_IMAGES, OBS_STATE
 
 from lerobot_rfmp.envs.lasa_env import (
     DEFAULT_EPISODE_LENGTH,
     LASA_GYM_ID,
     SETTING_INTERVALS,
     STARTS,
+    check_cameras,
     check_obs_type,
 )
 from lerobot_rfmp.lasa import LasaDemonstrations, load_demonstrations
@@ -43,6 +44,10 @@ class LasaEnvConfig(EnvConfig):
             and a copy of it as `observation.environment_state`, for LeRobot's diffusion policy). "orientation"
             and "pose" take "state" or "environment_state_agent_pos" only.
         render_mode: "rgb_array", for the videos of `lerobot-eval`.
+        cameras: RGB cameras instead of the 48x48 picture with the pixel `obs_type`s: "full" and/or "wrist"
+            (`pixels/<camera>` -> `observation.images.<camera>`, as `lerobot-rfmp-convert-lasa --cameras` writes
+            them); None: the 48x48 picture.
+        image_size: The cameras' side in pixels.
     """
 
     task: str | None = "Sshape"
@@ -54,6 +59,8 @@ class LasaEnvConfig(EnvConfig):
     goal_tolerance: float = 0.02
     obs_type: str = "state"
     render_mode: str = "rgb_array"
+    cameras: list[str] | None = None
+    image_size: int = 96
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
         default_factory=lambda: {
@@ -73,15 +80,22 @@ class LasaEnvConfig(EnvConfig):
             self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(demos.dim,))
         if self.obs_type == "environment_state_agent_pos":
             self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(demos.dim,))
-        if self.obs_type in ("pixels", "pixels_agent_pos"):
+        if self.obs_type in ("pixels", "pixels_agent_pos") and self.cameras is None:
             self.features["pixels"] = PolicyFeature(
                 type=FeatureType.VISUAL, shape=(OBSERVATION_SIZE, OBSERVATION_SIZE, 3)
             )
+        elif self.obs_type in ("pixels", "pixels_agent_pos"):
+            for name in self.cameras:
+                self.features[f"pixels/{name}"] = PolicyFeature(
+                    type=FeatureType.VISUAL, shape=(self.image_size, self.image_size, 3)
+                )
+                self.features_map[f"pixels/{name}"] = f"{OBS_IMAGES}.{name}"
 
     def _checked_demonstrations(self) -> LasaDemonstrations:
         """The demonstrations of `task` on `manifold`, after checking every setting against them."""
         check_numeric_settings({name: getattr(self, name) for name in SETTING_INTERVALS}, SETTING_INTERVALS)
         check_obs_type(self.manifold, self.obs_type)
+        check_cameras(self.obs_type, self.cameras, self.image_size)
         if self.start not in STARTS:
             raise ValueError(f"`start` must be one of {STARTS}. Got {self.start!r}.")
         demos = load_demonstrations(self.task, self.manifold)
@@ -108,5 +122,7 @@ class LasaEnvConfig(EnvConfig):
             "episode_length": self.episode_length,
             "goal_tolerance": self.goal_tolerance,
             "render_mode": self.render_mode,
+            "cameras": self.cameras,
+            "image_size": self.image_size,
             "max_episode_steps": self.episode_length,
         }

@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from lerobot_rfmp.lasa import POSE_MANIFOLDS, load_demonstrations, render_observation_image, render_scene
 from lerobot_rfmp.lasa.poses import planar_view
-from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
+from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE, check_camera_names, render_camera
 from lerobot_rfmp.metrics import demonstration_bounds, dtw_distance, normalized_coordinates, pointwise_distance
 from lerobot_rfmp.quaternions import quaternion_distance
 from lerobot_rfmp.validation import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, check_numeric_settings
@@ -37,6 +37,15 @@ def check_obs_type(manifold: str, obs_type: str) -> None:
             f"The LASA {manifold!r} environment is state-only (its datasets have no images): `obs_type` must be "
             f"'state' or 'environment_state_agent_pos'. Got {obs_type!r}."
         )
+
+
+def check_cameras(obs_type: str, cameras: tuple[str, ...] | None, image_size: int) -> None:
+    """Raise ValueError for bad cameras (`rendering.check_cameras`) or cameras without a pixel `obs_type`."""
+    if cameras is None:
+        return
+    check_camera_names(cameras, image_size)
+    if obs_type not in PIXEL_OBS_TYPES:
+        raise ValueError(f"`cameras` are seen with `obs_type` {' or '.join(PIXEL_OBS_TYPES)}. Got {obs_type!r}.")
 
 
 def _space_bounds(manifold: str, dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -128,9 +137,13 @@ class LasaEnv(gym.Env):
     | `agent_pos` | `state`, `pixels_agent_pos`, `environment_state_agent_pos` | `(D,)` | float32 | the current position |
     | `environment_state` | `environment_state_agent_pos` | `(D,)` | float32 | the current position again (for policies, such as LeRobot's diffusion policy, that need an environment state besides the robot state) |
     | `pixels`    | `pixels`, `pixels_agent_pos` | `(48, 48, 3)` | uint8   | the path drawn so far, as in the dataset    |
+    | `pixels`    | the same, with `cameras`     | `{camera: (image_size, image_size, 3)}` | uint8 | RGB cameras |
 
     The picture is `lerobot_rfmp.lasa.render_observation_image` of the positions visited so far, so it is identical
     to the dataset's `observation.image` for the same path: blank (R^2) or an empty grey sphere (S^2) at the start.
+    With `cameras` ("full", "wrist") `pixels` holds one RGB picture per camera instead
+    (`lerobot_rfmp.lasa.rendering.render_camera`: the whole drawing, or a close view centred on the current point),
+    as the converter's `--cameras` datasets hold them (`observation.images.<camera>`).
     "orientation" and "pose" have no pictures: their `obs_type` is `state` or `environment_state_agent_pos`.
 
     ## Rewards
@@ -175,6 +188,8 @@ class LasaEnv(gym.Env):
     - `start`, `start_noise`: see Starting State (default `"demo"`, 0.05).
     - `episode_length`: steps per episode, default 250.
     - `goal_tolerance`: success radius as a fraction of `extent`, default 0.02.
+    - `cameras`, `image_size`: RGB cameras instead of the 48x48 picture (see Observation Space), their side in
+      pixels (default None: the 48x48 picture; 96).
     - `render_mode`: `"rgb_array"` (a 384x384 picture of the demonstrations and the rollout; of their
       `lerobot_rfmp.lasa.poses.planar_view` on "orientation" and "pose") or None.
 
@@ -202,8 +217,13 @@ class LasaEnv(gym.Env):
         episode_length: int = DEFAULT_EPISODE_LENGTH,
         goal_tolerance: float = 0.02,
         render_mode: str | None = "rgb_array",
+        cameras: tuple[str, ...] | list[str] | None = None,
+        image_size: int = 96,
     ):
         check_obs_type(manifold, obs_type)
+        cameras = tuple(cameras) if cameras is not None else None
+        check_cameras(obs_type, cameras, image_size)
+        self.cameras, self.image_size = cameras, image_size
         if start not in STARTS:
             raise ValueError(f"`start` must be one of {STARTS}. Got {start!r}.")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -234,9 +254,14 @@ class LasaEnv(gym.Env):
             observation_spaces["agent_pos"] = spaces.Box(low, high, shape=(dim,), dtype=np.float32)
         if obs_type == "environment_state_agent_pos":
             observation_spaces["environment_state"] = spaces.Box(low, high, shape=(dim,), dtype=np.float32)
-        if obs_type in ("pixels", "pixels_agent_pos"):
+        if obs_type in ("pixels", "pixels_agent_pos") and cameras is None:
             image_shape = (OBSERVATION_SIZE, OBSERVATION_SIZE, 3)
             observation_spaces["pixels"] = spaces.Box(0, 255, shape=image_shape, dtype=np.uint8)
+        elif obs_type in ("pixels", "pixels_agent_pos"):
+            image_shape = (image_size, image_size, 3)
+            observation_spaces["pixels"] = spaces.Dict(
+                {name: spaces.Box(0, 255, shape=image_shape, dtype=np.uint8) for name in cameras}
+            )
         self.observation_space = spaces.Dict(observation_spaces)
 
         points = self.demos.positions.reshape(-1, dim)
@@ -283,7 +308,14 @@ class LasaEnv(gym.Env):
         if "environment_state" in self.observation_space.spaces:
             observation["environment_state"] = self._path[-1].copy()
         if "pixels" in self.observation_space.spaces:
-            observation["pixels"] = render_observation_image(np.stack(self._path), self.manifold, self.demos.positions)
+            path = np.stack(self._path)
+            if self.cameras is None:
+                observation["pixels"] = render_observation_image(path, self.manifold, self.demos.positions)
+            else:
+                observation["pixels"] = {
+                    name: render_camera(path, self.manifold, self.demos.positions, name, self.image_size)
+                    for name in self.cameras
+                }
         return observation
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

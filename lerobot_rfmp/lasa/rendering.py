@@ -1,4 +1,5 @@
-"""Fast numpy/PIL pictures of LASA trajectories: the 48x48 policy observation and the scene for `env.render()`.
+"""Fast numpy/PIL pictures of LASA trajectories: the 48x48 policy observation, RGB cameras at a resolution of the
+user's choice (a full view and a moving "wrist" view around the current point), and the scene for `env.render()`.
 
 Both use one fixed camera per dataset, computed from its demonstrations only, so the dataset and the environment
 give the identical picture for the same path:
@@ -37,6 +38,24 @@ _CURRENT_COLOUR = (214, 39, 40)
 _GOAL_COLOUR = (40, 40, 40)
 
 
+# Cameras: "full" sees the whole drawing as the 48x48 observation does, "wrist" WRIST_ZOOM times closer, centred on
+# the current point (as a camera on the pen would); both in RGB, the path in ink with the current point marked.
+CAMERAS = ("full", "wrist")
+WRIST_ZOOM = 3.0
+_CAMERA_SUPERSAMPLING = 2
+_CAMERA_INK = (20, 40, 120)
+_CAMERA_MARKER = (214, 39, 40)
+
+
+def check_camera_names(cameras: tuple[str, ...] | list[str], image_size: int) -> None:
+    """Raise ValueError for unknown or repeated camera names, or an `image_size` that is not a whole number >= 8."""
+    if isinstance(image_size, bool) or not isinstance(image_size, int) or image_size < 8:
+        raise ValueError(f"`image_size` must be an integer of at least 8 pixels. Got {image_size!r}.")
+    unknown = [name for name in cameras if name not in CAMERAS]
+    if not cameras or unknown or len(set(cameras)) != len(cameras):
+        raise ValueError(f"`cameras` must name distinct cameras among {CAMERAS}. Got {list(cameras)}.")
+
+
 def _screen_coordinates(points: np.ndarray, manifold: str, demos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Normalized screen coordinates (n, 2) in [-1, 1] (y up) of points (n, D), and whether each one is visible."""
     if manifold == "euclidean":
@@ -71,15 +90,20 @@ def _visible_polylines(points: np.ndarray, manifold: str, demos: np.ndarray, siz
 @functools.lru_cache(maxsize=4)
 def _sphere_shading(size: int) -> np.ndarray:
     """A (size, size) uint8 Lambert-shaded grey sphere on white, lit from the upper left. Read-only."""
+    shading = _shaded_sphere(size, np.zeros(2), 1.0)
+    shading.flags.writeable = False
+    return shading
+
+
+def _shaded_sphere(size: int, centre: np.ndarray, zoom: float) -> np.ndarray:
+    """The shaded sphere of `_sphere_shading` seen `zoom` times closer around the screen point `centre` (x, y)."""
     centres = (np.arange(size) + 0.5) / size * 2 - 1
-    x, y = np.meshgrid(centres / _SPHERE_FILL, -centres / _SPHERE_FILL)
+    x, y = np.meshgrid((centre[0] + centres / zoom) / _SPHERE_FILL, (centre[1] - centres / zoom) / _SPHERE_FILL)
     squared_radius = x**2 + y**2
     inside = squared_radius < 1
     normal_z = np.sqrt(np.clip(1 - squared_radius, 0, None))
     lambert = np.clip(x * _LIGHT[0] + y * _LIGHT[1] + normal_z * _LIGHT[2], 0, None)
-    shading = np.where(inside, 110 + 120 * lambert, _PAPER).astype(np.uint8)
-    shading.flags.writeable = False
-    return shading
+    return np.where(inside, 110 + 120 * lambert, _PAPER).astype(np.uint8)
 
 
 def _canvas(manifold: str, size: int, mode: str) -> Image.Image:
@@ -104,6 +128,44 @@ def render_observation_image(path: np.ndarray, manifold: str, demos: np.ndarray)
         draw.line(line, fill=_INK, width=_OBS_LINE_WIDTH * _OBS_SUPERSAMPLING)
     gray = np.asarray(canvas.resize((OBSERVATION_SIZE, OBSERVATION_SIZE), Image.Resampling.BOX))
     return np.repeat(gray[:, :, None], 3, axis=2)
+
+
+def render_camera(path: np.ndarray, manifold: str, demos: np.ndarray, camera: str, size: int) -> np.ndarray:
+    """A (size, size, 3) uint8 RGB camera picture of the drawing so far: the path in ink, the current point marked.
+
+    Args:
+        path: (k, D) positions visited so far, k >= 1, the current one last.
+        manifold: "euclidean" (D = 2) or "sphere" (D = 3).
+        demos: (n_demos, T, D) demonstrations of the dataset; they fix the cameras and are not drawn.
+        camera: "full" (the whole drawing, as `render_observation_image` frames it) or "wrist" (`WRIST_ZOOM` times
+            closer, centred on the current point).
+        size: Side of the picture in pixels.
+    """
+    if camera not in CAMERAS:
+        raise ValueError(f"Unknown camera {camera!r}. Valid names: {', '.join(CAMERAS)}.")
+    path = np.asarray(path, dtype=np.float64)
+    screen, visible = _screen_coordinates(path, manifold, demos)
+    centre, zoom = (screen[-1], WRIST_ZOOM) if camera == "wrist" else (np.zeros(2), 1.0)
+    scale = size * _CAMERA_SUPERSAMPLING
+    if manifold == "sphere":
+        canvas = Image.fromarray(_shaded_sphere(scale, centre, zoom)).convert("RGB")
+    else:
+        canvas = Image.new("RGB", (scale, scale), (_PAPER,) * 3)
+    pixels = np.stack(
+        [((screen[:, 0] - centre[0]) * zoom + 1) / 2 * scale, (1 - (screen[:, 1] - centre[1]) * zoom) / 2 * scale],
+        axis=1,
+    )
+    draw = ImageDraw.Draw(canvas)
+    # The line keeps the observation's width relative to the picture: 2 pixels in 48.
+    width = max(1, round(_OBS_LINE_WIDTH * scale / OBSERVATION_SIZE))
+    breaks = np.flatnonzero(np.diff(visible.astype(np.int8))) + 1
+    for run, shown in zip(np.split(pixels, breaks), np.split(visible, breaks)):
+        if len(run) > 1 and shown[0]:
+            draw.line(run.ravel().tolist(), fill=_CAMERA_INK, width=width, joint="curve")
+    if visible[-1]:
+        (x, y), radius = pixels[-1], 1.5 * width
+        draw.ellipse((x - radius, y - radius, x + radius, y + radius), fill=_CAMERA_MARKER)
+    return np.asarray(canvas.resize((size, size), Image.Resampling.BOX))
 
 
 def render_scene(
