@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from lerobot_rfmp.experiments.update_cost import measure_update_cost, prepare_dataset, write_report
+from lerobot_rfmp.experiments.update_cost import markdown_page, measure_update_cost, prepare_dataset, write_report
 from lerobot_rfmp.vision import cpu_computes_bfloat16
 
 
@@ -26,12 +26,14 @@ def main() -> None:
     parser.add_argument("--log-freq", type=int, default=10)
     parser.add_argument("--with-diffusion", action="store_true")
     parser.add_argument("--diffusion-steps", type=int, default=4)
+    parser.add_argument("--page", type=Path, help="also write the results as this markdown page (docs/...)")
     args = parser.parse_args()
     if args.steps < 2 * args.log_freq or args.diffusion_steps < 2:
         parser.error("--steps must be at least twice --log-freq, and --diffusion-steps at least 2")
     output = args.output_dir / "update_cost.json"
-    if output.parent.exists() and not output.parent.is_dir():
-        parser.error(f"--output-dir {args.output_dir} is a file")
+    for path, what in ((args.output_dir, "--output-dir"), (args.page, "--page")):
+        if path is not None and (path.is_dir() if what == "--page" else path.exists() and not path.is_dir()):
+            parser.error(f"{what} {path} is a {'directory' if what == '--page' else 'file'}")
     args.output_dir.mkdir(parents=True, exist_ok=True)
     name = f"robot_{args.cameras}cam_{args.height}x{args.width}" + ("_video" if args.videos else "")
     dataset_root = args.output_dir / name
@@ -59,6 +61,9 @@ def main() -> None:
             f"| {result['policy']} | {result['batch_size']} | {result['median_update_s']:.3f} | {data:.3f} | "
             f"{len(result['update_s'])} log lines |"
         )
+    if args.page is not None:
+        args.page.write_text(markdown_page(report, "python " + " ".join(sys.argv)))
+        print(f"written: {args.page}")
     print(f"\nwritten: {output}")
 
 

@@ -104,6 +104,35 @@ def write_report(results: list[UpdateCost], dataset: dict, output: Path) -> dict
     return report
 
 
+def markdown_page(report: dict, command: str) -> str:
+    """A docs page of the measured update costs, with the command and the date that measured them."""
+    data, machine_info = report["dataset"], report["machine"]
+    lines = [
+        "# One training update on a user's robot",
+        "",
+        (
+            f"Measured on {report['date']} by `{command}` ({machine_info['cpu']}, bfloat16 arithmetic: "
+            f"{'yes' if machine_info['bfloat16_arithmetic'] else 'no'}), from its result file."
+        ),
+        "",
+        (
+            f"The dataset: {data['cameras']} RGB cameras at {data['height']}x{data['width']}, {data['joints']} joints, "
+            f"{data['episodes']} episodes of {data['frames']} frames at {data['fps']} fps, written with LeRobot's API "
+            f"({'videos' if data['videos'] else 'PNG images'}). Each policy at its defaults, `lerobot-train`'s `updt_s` "
+            "(the median over its log lines after the first) and `data_s`:"
+        ),
+        "",
+        "| policy | batch | updt_s | data_s | updates |",
+        "|---|---|---|---|---|",
+    ]
+    for result in report["results"]:
+        lines.append(
+            f"| {result['policy']} | {result['batch_size']} | {result['median_update_s']:.3f} | "
+            f"{statistics.median(result['data_s']):.3f} | {result['steps']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def prepare_dataset(root: Path, cameras: int, height: int, width: int, use_videos: bool) -> dict:
     """Write the recording (unless it is there) and return its description."""
     description = {
