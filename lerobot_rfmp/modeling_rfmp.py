@@ -48,6 +48,10 @@ _RANK_SEED_STRIDE = 0x9E3779B97F4A7C15
 RTC_LEFT_OVER_OFFSET = 1
 # The most rows of the old plan that the refit continues under RTC at delays longer than `smoothing_past_steps`.
 RTC_PLAN_POINTS = 2
+# The batch key of LeRobot's frame index (`index`, consecutive within an episode, which LeRobot's processors pass
+# through): where `predict_action_chunk`'s batch holds it, it numbers the observation's control step
+# (`lerobot-rfmp-policy-server` sets it to the step LeRobot's async robot client stamps the observation with).
+FRAME_INDEX = "index"
 # True while `RFMPPolicy.from_pretrained` builds a policy: its weights then come from the checkpoint, so the
 # training-time `pretrained_backbone_weights` file is not read (it need not exist where the checkpoint is loaded).
 _LOADING_CHECKPOINT = contextvars.ContextVar("rfmp_loading_checkpoint", default=False)
@@ -115,8 +119,9 @@ class RFMPPolicy(PreTrainedPolicy):
     def reset(self):
         """Clear the observation history and the action queue (call at the start of every episode)."""
         self._history: deque[Tensor] = deque(maxlen=self.config.context_window + 1)
-        # The frame number of each kept observation: consecutive in `select_action`; under real-time chunking the
-        # policy is called once per replan and counts the steps executed in between (`_steps_since_last_chunk`).
+        # The frame number of each kept observation: consecutive in `select_action`; `predict_action_chunk`, called
+        # once per replan, takes the batch's control step (`FRAME_INDEX`) or, without one, counts the steps executed
+        # in between under real-time chunking (`_chunk_frame`).
         self._frames: deque[int] = deque(maxlen=self.config.context_window + 1)
         self._last_chunk: Tensor | None = None  # the last chunk `predict_action_chunk` returned
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
@@ -189,9 +194,13 @@ class RFMPPolicy(PreTrainedPolicy):
             planned for the step of row i + 1 of the new chunk (`RTC_LEFT_OVER_OFFSET`), whose row 0 is the
             observation's own step, executed already. Trailing all-zero rows are padding (LeRobot pads to the
             execution horizon) and rows past the horizon are not used.
+
+        batch may hold the observation's control step as `"index"` (`FRAME_INDEX`, one integer for every row): the
+        kept observations are then numbered by it, so that the context gap counts control steps however many of
+        them pass between calls (LeRobot's async policy server calls once per received chunk request).
         """
         left_over = self._checked_left_over(prev_chunk_left_over, self._batch_size(batch), inference_delay)
-        self._observe(batch, steps=self._steps_since_last_chunk(left_over))
+        self._observe(batch, frame=self._chunk_frame(batch, left_over))
         chunk = self._predict_from_history(noise)
         if left_over is None:
             executed = self._start_of_motion(batch) if self._last_chunk is None else []
@@ -206,6 +215,26 @@ class RFMPPolicy(PreTrainedPolicy):
             left_over = torch.cat([first_row, left_over], dim=1)[:, : chunk.shape[1]]
         self._last_chunk = self._continue_chunk(chunk, left_over, inference_delay, executed)
         return self._last_chunk
+
+    def _chunk_frame(self, batch: dict[str, Tensor], left_over: Tensor | None) -> int:
+        """The frame number of the observation `predict_action_chunk` is given: the batch's `FRAME_INDEX` where it
+        has one, else the last kept frame's plus `_steps_since_last_chunk` (0 for the first observation)."""
+        if FRAME_INDEX not in batch:
+            return self._frames[-1] + self._steps_since_last_chunk(left_over) if self._frames else 0
+        index = torch.as_tensor(batch[FRAME_INDEX]).flatten()
+        integer = not (index.dtype.is_floating_point or index.dtype.is_complex or index.dtype == torch.bool)
+        if not len(index) or not integer or (index != index[0]).any():
+            raise ValueError(
+                f"'{FRAME_INDEX}' must hold the observation's control step, one integer shared by every row of the "
+                f"batch (its environments step together). Got {batch[FRAME_INDEX]!r}."
+            )
+        frame = int(index[0])
+        if self._frames and frame < self._frames[-1]:
+            raise ValueError(
+                f"'{FRAME_INDEX}' went back from control step {self._frames[-1]} to {frame} without reset(): call "
+                "reset() at the start of every episode."
+            )
+        return frame
 
     def _steps_since_last_chunk(self, left_over: Tensor | None) -> int:
         """Steps from the observation of the last chunk to this one: the rows of that chunk no longer left over
@@ -330,9 +359,9 @@ class RFMPPolicy(PreTrainedPolicy):
         self._check_present(batch, self.model.observation_keys, "observation")
         return self._as_model_input(self.model.observation_keys[0], batch[self.model.observation_keys[0]]).shape[0]
 
-    def _observe(self, batch: dict[str, Tensor], steps: int = 1) -> None:
-        """Encode and keep the observation, `steps` frames after the last kept one; 0 replaces the last one (the
-        same frame observed again)."""
+    def _observe(self, batch: dict[str, Tensor], frame: int | None = None) -> None:
+        """Encode and keep the observation as frame number `frame`, by default the one after the last kept frame
+        (0 for the first); the last kept frame's own number replaces it (the same frame observed again)."""
         self._check_present(batch, self.model.observation_keys, "observation")
         batch = {key: self._as_model_input(key, batch[key]) for key in self.model.observation_keys}
         if self.model.uses_state:
@@ -349,10 +378,12 @@ class RFMPPolicy(PreTrainedPolicy):
                 f"The batch size changed from {self._history[-1].shape[0]} to {batch_size} without reset()."
             )
         features = self.ema_model.encode_observations(batch)
-        if self._history and steps == 0:
+        if frame is None:
+            frame = self._frames[-1] + 1 if self._frames else 0
+        if self._frames and frame == self._frames[-1]:
             self._history[-1] = features
             return
-        self._frames.append(self._frames[-1] + steps if self._frames else 0)
+        self._frames.append(frame)
         self._history.append(features)
 
     def _as_model_input(self, key: str, value) -> Tensor:
