@@ -1,7 +1,17 @@
-"""LeRobot's asynchronous inference with RFMP: the control steps the policy server hands the policy."""
+"""LeRobot's asynchronous inference with RFMP: the control steps the policy server hands the policy, and LeRobot's
+unchanged robot client driving the simulated LASA robot through `lerobot-rfmp-policy-server`."""
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import time
+from pathlib import Path
 
 import pytest
 import torch
+from commands import BIN, ENV
 from lerobot.utils.constants import OBS_STATE
 from test_rfmp_policy import make_config, random_states
 
@@ -85,3 +95,77 @@ def test_the_same_control_step_observed_again_replaces_the_kept_observation():
     for step, value in [(7, 0.0), (9, 0.1), (9, 0.2)]:
         policy.predict_action_chunk({OBS_STATE: torch.full((1, 2), value), FRAME_INDEX: torch.tensor([step])})
     assert list(policy._frames) == [7, 9] and len(policy._history) == 2
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def wait_for(log: Path, pattern: str, process: subprocess.Popen, timeout: float) -> re.Match:
+    """The first match of `pattern` in the growing `log` of `process`; fails if the process ends or `timeout`
+    seconds pass first."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        match = re.search(pattern, log.read_text())
+        if match:
+            return match
+        assert process.poll() is None, f"{process.args[0]} exited with {process.returncode}:\n{log.read_text()}"
+        time.sleep(0.5)
+    raise AssertionError(f"No {pattern!r} in {timeout} s:\n{log.read_text()[-5000:]}")
+
+
+def start(command: list, log: Path, cwd: Path) -> subprocess.Popen:
+    with log.open("w") as out:
+        return subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, cwd=cwd, env=ENV)
+
+
+@pytest.mark.slow
+def test_lerobots_robot_client_drives_the_lasa_robot_with_rfmp_from_the_plugins_policy_server(
+    rfmp_checkpoint, tmp_path
+):
+    """LeRobot's unchanged `robot_client` and `lerobot-rfmp-policy-server` in two processes on 127.0.0.1: the
+    server loads RFMP, predicts chunks for the client's observations, and the client executes them (it stamps each
+    observation with the step of the last action it executed)."""
+    port = free_port()
+    server_log, client_log = tmp_path / "server.log", tmp_path / "client.log"
+    server = start(
+        [BIN / "lerobot-rfmp-policy-server", "--host=127.0.0.1", f"--port={port}", "--fps=43"], server_log, tmp_path
+    )
+    client = None
+    try:
+        wait_for(server_log, "PolicyServer started", server, timeout=120)
+        client_command = [
+            BIN / "python",
+            "-m",
+            "lerobot.async_inference.robot_client",
+            f"--server_address=127.0.0.1:{port}",
+            "--robot.type=lasa_sim",
+            "--robot.manifold=sphere",
+            f"--robot.calibration_dir={tmp_path / 'calibration'}",
+            "--policy_type=rfmp",
+            f"--pretrained_name_or_path={rfmp_checkpoint('sphere')}",
+            "--actions_per_chunk=16",
+            "--fps=43",
+        ]
+        client = start(client_command, client_log, tmp_path)
+        # Observation 20 is the one after the client executed action 20.
+        wait_for(server_log, r"Action chunk #([2-9]\d|\d{3,}) generated", server, timeout=120)
+        assert client.poll() is None, client_log.read_text()
+    finally:
+        for process in (client, server):
+            if process is not None and process.poll() is None:
+                process.send_signal(signal.SIGINT if process is client else signal.SIGTERM)
+                try:
+                    process.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    os.kill(process.pid, signal.SIGKILL)
+                    process.wait()
+    log = server_log.read_text()
+    assert "Policy type: rfmp" in log
+    steps = [int(step) for step in re.findall(r"Action chunk #(\d+) generated", log)]
+    assert steps == sorted(steps) and len(steps) >= 3, steps
+    assert re.search(r"action shape: torch.Size\(\[1, 16, 3\]\)", log)
+    assert "Error" not in log, log
+    assert "Control loop thread starting" in client_log.read_text()
