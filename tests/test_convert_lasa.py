@@ -141,3 +141,12 @@ def test_state_only_dataset_with_an_environment_state_copy(tmp_path):
     assert "observation.image" not in dataset.features
     frame = dataset[10]
     np.testing.assert_array_equal(frame["observation.environment_state"].numpy(), frame["observation.state"].numpy())
+
+
+def test_lerobot_dataset_viz_saves_an_episode_of_a_converted_dataset(sshape_dataset, tmp_path):
+    """What LeRobot's `lerobot-dataset-viz --mode local --save 1` runs (the `viz` extra): no display, offline."""
+    from lerobot.scripts.lerobot_dataset_viz import visualize_dataset
+
+    dataset = LeRobotDataset("local/lasa_sshape_sphere", root=sshape_dataset("sphere"))
+    saved = visualize_dataset(dataset, episode_index=1, mode="local", save=True, output_dir=tmp_path)
+    assert saved == tmp_path / "local_lasa_sshape_sphere_episode_1.rrd" and saved.stat().st_size > 0
