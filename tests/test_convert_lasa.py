@@ -168,3 +168,12 @@ def test_bad_camera_arguments_are_named_before_converting(tmp_path, capsys, argu
         main(["--shape", "Sshape", "--manifold", "sphere", "--root", str(tmp_path / "out"), *arguments])
     assert message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_lerobot_dataset_viz_saves_an_episode_of_a_converted_dataset(sshape_dataset, tmp_path):
+    """What LeRobot's `lerobot-dataset-viz --mode local --save 1` runs (the `viz` extra): no display, offline."""
+    from lerobot.scripts.lerobot_dataset_viz import visualize_dataset
+
+    dataset = LeRobotDataset("local/lasa_sshape_sphere", root=sshape_dataset("sphere"))
+    saved = visualize_dataset(dataset, episode_index=1, mode="local", save=True, output_dir=tmp_path)
+    assert saved == tmp_path / "local_lasa_sshape_sphere_episode_1.rrd" and saved.stat().st_size > 0
