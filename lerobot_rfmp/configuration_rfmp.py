@@ -25,6 +25,12 @@ from .validation import (
 
 _LOGGER = logging.getLogger(__name__)
 
+MAX_TRAINING_CHUNK_VALUES = 2**22
+"""The most action values one loaded training sample may expand to: `references_per_sample` x
+`samples_per_reference` chunks of `horizon` x action dimension values (16 MiB in float32, before the batch size and
+the activations and gradients of the vector field, whose first and last layers have horizon x action dimension x
+`hidden_dim` weights each). The defaults on a 2-D action use 0.3 % of it."""
+
 # How each chunk continues the motion executed before it (`RFMPPolicy._continue_chunk`).
 CONTINUATION_SETTINGS = (
     "episode_base_sample",
@@ -356,17 +362,25 @@ class RFMPConfig(PreTrainedConfig):
                 f"`context_window` ({self.context_window}) must be a multiple of `observation_stride` "
                 f"({self.observation_stride}): context frames lie on the stride's grid."
             )
-        if self.n_action_steps > self.horizon:
-            raise ValueError(
-                f"`n_action_steps` ({self.n_action_steps}) cannot exceed the prediction `horizon` ({self.horizon}): "
-                "a chunk only holds `horizon` actions."
-            )
+        self.check_n_action_steps()
         if self.references_past_end > 0 and not self.hold_final_action:
             raise ValueError(
                 "`references_past_end` must be 0 unless `hold_final_action` is set (references past the end rest "
                 f"at the last frame). Got {self.references_past_end} with hold_final_action=False."
             )
         self.check_sampling_settings()
+
+    def check_n_action_steps(self) -> None:
+        """Raise ValueError (TypeError) unless `n_action_steps` is an integer from 1 to `horizon` (the policy checks
+        it at every `reset()` and replan: it may change between episodes)."""
+        check_numeric_settings({"n_action_steps": self.n_action_steps}, {"n_action_steps": AT_LEAST_ONE})
+        if isinstance(self.n_action_steps, bool) or not isinstance(self.n_action_steps, int):
+            raise TypeError(f"`n_action_steps` must be an integer. Got {self.n_action_steps!r}.")
+        if self.n_action_steps > self.horizon:
+            raise ValueError(
+                f"`n_action_steps` ({self.n_action_steps}) cannot exceed the prediction `horizon` ({self.horizon}): "
+                "a chunk only holds `horizon` actions."
+            )
 
     def check_sampling_settings(self) -> None:
         """Check only `SAMPLING_SETTINGS`, the fields a built policy reads at every replan (it checks them there)."""
@@ -415,6 +429,18 @@ class RFMPConfig(PreTrainedConfig):
                 raise ValueError(
                     f"`{key}` of dimension {feature.shape[0]} does not fit the manifold: {error}"
                 ) from error
+        action_dim = self.action_feature.shape[0]
+        values = self.references_per_sample * self.samples_per_reference * self.horizon * action_dim
+        if values > MAX_TRAINING_CHUNK_VALUES:
+            raise ValueError(
+                f"`horizon` {self.horizon} is out of proportion: each loaded training sample would expand to "
+                f"references_per_sample ({self.references_per_sample}) x samples_per_reference "
+                f"({self.samples_per_reference}) chunks of horizon x action dimension ({self.horizon} x {action_dim}) "
+                f"values, {values:.3g} ({4 * values / 2**20:.0f} MiB in float32) per sample before the batch size, "
+                f"and the vector field's first and last layers would have {self.horizon * action_dim} x "
+                f"{self.hidden_dim} weights each. At most {MAX_TRAINING_CHUNK_VALUES} values per sample: lower "
+                "`horizon` (the paper uses 8) or `references_per_sample`."
+            )
         if self.start_from_state and (
             self.robot_state_feature is None or self.robot_state_feature.shape != self.action_feature.shape
         ):

@@ -5,19 +5,26 @@ The policy class is thin (history, action queue, input checks, EMA); `RFMPModel`
 
 import contextvars
 import copy
+import json
+import sys
 from collections import deque
 from pathlib import Path
 
 import numpy as np
 import torch
+from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
+from safetensors import SafetensorError
+from safetensors.torch import load_file
 from torch import Tensor, nn
 
 from .configuration_rfmp import SAMPLING_SETTINGS, RFMPConfig
 from .flow_matching import flow_matching_loss
 from .geometry.action_space import ActionSpace
 from .geometry.chunk_continuation import blend_toward, prefix_weights, smooth_chunk
+from .geometry.manifolds import factor_codes, spec_of_codes
+from .processor_rfmp import check_finite_statistics
 from .training_samples import build_training_samples, sample_context_gap
 from .validation import config_errors_logged
 from .vector_field import MLPVectorField
@@ -51,6 +58,10 @@ RTC_PLAN_POINTS = 2
 # True while `RFMPPolicy.from_pretrained` builds a policy: its weights then come from the checkpoint, so the
 # training-time `pretrained_backbone_weights` file is not read (it need not exist where the checkpoint is loaded).
 _LOADING_CHECKPOINT = contextvars.ContextVar("rfmp_loading_checkpoint", default=False)
+# The buffer of the manifold the weights were trained on (`factor_codes`); checkpoints written before it had none.
+MANIFOLD_BUFFER = "action_manifold"
+# LeRobot's training commands: `check_before_training` reads their `--steps` (a TrainPipelineConfig field).
+_TRAINING_PROGRAMS = ("lerobot-train", "lerobot_train")
 
 
 class RFMPPolicy(PreTrainedPolicy):
@@ -86,6 +97,7 @@ class RFMPPolicy(PreTrainedPolicy):
         self.ema_model.config = config  # one config, so that changes of the sampling settings reach the sampler
         self._built_with = {name: copy.deepcopy(getattr(config, name)) for name in STRUCTURAL_SETTINGS}
         self._checked_sampling_settings: list | None = None  # the sampling settings' values last checked
+        self.register_buffer(MANIFOLD_BUFFER, factor_codes(config.manifold, self.model.action_dim))
         self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
         # Training draws come from a generator seeded by (training_seed, update count, process rank), not from the
         # global RNG: a resumed run then draws exactly what the uninterrupted one would have (`_training_generator`).
@@ -93,13 +105,74 @@ class RFMPPolicy(PreTrainedPolicy):
         self.reset()
 
     @classmethod
-    def from_pretrained(cls, pretrained_name_or_path: str | Path, **kwargs) -> "RFMPPolicy":
-        """LeRobot's loading, with every weight from the checkpoint (see `_LOADING_CHECKPOINT`)."""
+    def from_pretrained(
+        cls, pretrained_name_or_path: str | Path, *, config: RFMPConfig | None = None, strict: bool = True, **kwargs
+    ) -> "RFMPPolicy":
+        """LeRobot's loading, with every weight from the checkpoint (see `_LOADING_CHECKPOINT`), checked.
+
+        Raises ValueError naming the file for a `config.json` that does not parse, features that differ from those
+        the checkpoint was trained with (`config` as `lerobot-eval` makes it from an environment), a weights file
+        that does not read, misses tensors or has others (strict: never random weights), tensors of other shapes
+        or with NaN or infinite values, weights trained on another manifold than the config's, and normalization
+        statistics of the processors that are not finite or do not fit the features (`_load_as_safetensor`).
+        strict=False accepts missing and unexpected tensors, as LeRobot's loading does by default.
+        """
+        directory = Path(pretrained_name_or_path)
+        if directory.is_dir():
+            if config is None:
+                config = _read_config(directory, **kwargs)
+            _check_features_as_trained(config, directory)
         token = _LOADING_CHECKPOINT.set(True)
         try:
-            return super().from_pretrained(pretrained_name_or_path, **kwargs)
+            return super().from_pretrained(pretrained_name_or_path, config=config, strict=strict, **kwargs)
         finally:
             _LOADING_CHECKPOINT.reset(token)
+
+    @classmethod
+    def _load_as_safetensor(cls, model: "RFMPPolicy", model_file: str, map_location: str, strict: bool):
+        try:
+            tensors = load_file(model_file)
+        except (SafetensorError, OSError) as error:
+            raise ValueError(
+                f"{model_file} cannot be read as a safetensors file ({error}): it is truncated or not the weights "
+                "file that LeRobot wrote. Copy the checkpoint's model.safetensors again."
+            ) from error
+        expected = model.state_dict()
+        missing = [key for key in expected if key not in tensors and key != MANIFOLD_BUFFER]
+        unexpected = [key for key in tensors if key not in expected]
+        if strict and (missing or unexpected):
+            raise ValueError(
+                f"{model_file} does not hold the tensors of the RFMP policy its config.json describes: missing "
+                f"{_some(missing)}, unexpected {_some(unexpected)}. A policy would act on random weights where "
+                "tensors are missing: use the complete model.safetensors that was saved with this config.json."
+            )
+        config = model.config
+        for key, tensor in tensors.items():
+            if key in expected and tensor.shape != expected[key].shape:
+                raise ValueError(
+                    f"The tensor '{key}' of {model_file} has shape {tuple(tensor.shape)}; the policy its config.json "
+                    f"describes has {tuple(expected[key].shape)}: the config's features, horizon ({config.horizon}, "
+                    f"chunks of {config.horizon} x {model.model.action_dim} values), hidden_dim or num_layers are "
+                    "not those the weights were trained with. Use the config.json saved with the weights."
+                )
+        nonfinite = [
+            key for key, tensor in tensors.items() if tensor.is_floating_point() and not tensor.isfinite().all()
+        ]
+        if nonfinite:
+            raise ValueError(
+                f"The weights {_some(nonfinite)} of {model_file} hold NaN or infinite values (the training diverged, "
+                "or the file is corrupt): the policy would give NaN actions. Use an earlier checkpoint."
+            )
+        trained_on = tensors.get(MANIFOLD_BUFFER)
+        if trained_on is not None and not torch.equal(trained_on, expected[MANIFOLD_BUFFER].cpu()):
+            raise ValueError(
+                f"The weights of {model_file} were trained on the manifold '{spec_of_codes(trained_on)}', but the "
+                f"config says '{config.manifold}': the policy would sample its actions on the wrong manifold. Put "
+                f"the manifold the checkpoint was trained on back into its config.json (or --policy.manifold)."
+            )
+        model.load_state_dict(tensors, strict=False)
+        _check_processor_statistics(config, Path(model_file).parent)
+        return model
 
     def get_optim_params(self) -> dict:
         # LeRobot calls this once per training run (fresh or resumed), before the first update, and nowhere else.
@@ -107,13 +180,22 @@ class RFMPPolicy(PreTrainedPolicy):
         return self.model.parameters()
 
     def check_before_training(self) -> None:
-        """Fail now, not after training: a run that ends in a push needs a well-formed `repo_id` and a Hub token."""
+        """Fail now, not after training: `lerobot-train --steps` must be at least 1 (LeRobot would end at once and
+        write nothing), and a run that ends in a push needs a well-formed `repo_id` and a Hub token."""
         from .hub.checks import check_push_settings  # the Hub code only when training
 
+        steps = _training_steps()
+        if steps is not None and steps < 1:
+            raise ValueError(
+                f"lerobot-train's `--steps` is {steps}: the RFMP policy would not be trained at all (LeRobot ends "
+                "the run before the first update and saves no checkpoint). Pass --steps=N with N >= 1."
+            )
         check_push_settings(self.config)
 
     def reset(self):
         """Clear the observation history and the action queue (call at the start of every episode)."""
+        with config_errors_logged("RFMPConfig"):
+            self.config.check_n_action_steps()
         self._history: deque[Tensor] = deque(maxlen=self.config.context_window + 1)
         # The frame number of each kept observation: consecutive in `select_action`; under real-time chunking the
         # policy is called once per replan and counts the steps executed in between (`_steps_since_last_chunk`).
@@ -204,7 +286,7 @@ class RFMPPolicy(PreTrainedPolicy):
             executed = list(sent[:, :-1].unbind(1))
             first_row = sent[:, -1:] if sent.shape[1] else chunk[:, :RTC_LEFT_OVER_OFFSET]
             left_over = torch.cat([first_row, left_over], dim=1)[:, : chunk.shape[1]]
-        self._last_chunk = self._continue_chunk(chunk, left_over, inference_delay, executed)
+        self._last_chunk = self._checked_chunk(self._continue_chunk(chunk, left_over, inference_delay, executed))
         return self._last_chunk
 
     def _steps_since_last_chunk(self, left_over: Tensor | None) -> int:
@@ -233,9 +315,16 @@ class RFMPPolicy(PreTrainedPolicy):
         """
         self._observe(batch)
         if not self._action_queue:
+            if self.config.n_action_steps != self._action_queue.maxlen:
+                with config_errors_logged("RFMPConfig"):
+                    self.config.check_n_action_steps()
+                    raise ValueError(
+                        f"`n_action_steps` changed from {self._action_queue.maxlen} to {self.config.n_action_steps} "
+                        "within an episode: call reset() first, the action queue is made there."
+                    )
             chunk = self._predict_from_history(noise)
             executed = list(self._executed) or self._start_of_motion(batch)
-            chunk = self._continue_chunk(chunk, self._planned_tail, 0, executed)
+            chunk = self._checked_chunk(self._continue_chunk(chunk, self._planned_tail, 0, executed))
             self._action_queue.extend(chunk[:, : self.config.n_action_steps].transpose(0, 1))
             self._planned_tail = chunk[:, self.config.n_action_steps :]
         action = self._action_queue.popleft()
@@ -299,6 +388,18 @@ class RFMPPolicy(PreTrainedPolicy):
             )
         if pinned:
             chunk = torch.cat([left_over[:, :pinned], chunk[:, pinned:]], dim=1)
+        return chunk
+
+    def _checked_chunk(self, chunk: Tensor) -> Tensor:
+        """The chunk the policy returns, after checking that it is finite and on the manifold (once per chunk)."""
+        ok, reason = self.model.action_space.check_point(chunk, self.config.manifold_atol)
+        if not ok:
+            raise RuntimeError(
+                f"The action chunk the policy computed is not on its manifold '{self.config.manifold}': {reason}. "
+                "Its inputs were checked, so the likely cause is the policy itself: weights or normalization "
+                "statistics with NaN or infinite values (a diverged training, or a dataset with non-finite frames), "
+                "or a `noise` base sample far off the base distribution."
+            )
         return chunk
 
     def _checked_left_over(self, left_over: Tensor | None, batch_size: int, delay: int) -> Tensor | None:
@@ -403,13 +504,23 @@ class RFMPPolicy(PreTrainedPolicy):
         index = [min(range(len(frames)), key=lambda i: abs(frames[i] - (frames[-1] - g))) for g in drawn.tolist()]
         gap = torch.tensor([frames[-1] - frames[i] for i in index], device=history.device)
         context = history[torch.arange(batch_size, device=history.device), index]
-        if noise is None and self.config.episode_base_sample:
+        if noise is not None:
+            self._check_noise(noise, batch_size)
+        elif self.config.episode_base_sample:
             if self._episode_noise is None or self._episode_noise.shape[0] != batch_size:
                 self._episode_noise = self.ema_model.sample_base(batch_size, reference)
             noise = self._episode_noise
         # Under mixed precision only the image encoder runs in the lower precision, never the solve.
         with torch.autocast(history.device.type, enabled=False):
             return self.ema_model.generate_actions(reference, context, gap, noise=noise)
+
+    def _check_noise(self, noise, batch_size: int) -> None:
+        """A given base sample must be a tensor (B, action_dim) on the manifold, finite."""
+        shape = (batch_size, self.model.action_dim)
+        if not isinstance(noise, Tensor) or tuple(noise.shape) != shape:
+            got = tuple(noise.shape) if isinstance(noise, Tensor) else type(noise).__name__
+            raise ValueError(f"`noise` must be a tensor of shape {shape}, a base sample per batch row. Got {got}.")
+        self._check_on_manifold("noise", noise)
 
     @staticmethod
     def _check_present(batch: dict[str, Tensor], keys, what: str) -> None:
@@ -473,6 +584,83 @@ def _require_rfmp_config(config) -> None:
             f"`lerobot.policies.factory.get_policy_class('{policy_type}').from_pretrained(...)`, or let "
             "`lerobot-eval --policy.path=...` pick the class from config.json."
         )
+
+
+def _some(keys: list[str], shown: int = 4) -> str:
+    """The first `shown` of `keys` and how many there are, for a message."""
+    if not keys:
+        return "none"
+    return f"{keys[:shown]}" + (f" and {len(keys) - shown} more" if len(keys) > shown else "")
+
+
+def _read_config(directory: Path, **kwargs) -> PreTrainedConfig:
+    """The config of the checkpoint in `directory`; a ValueError names its config.json where it does not parse."""
+    config_file = directory / "config.json"
+    hub_kwargs = {k: kwargs[k] for k in ("force_download", "local_files_only", "revision") if k in kwargs}
+    try:
+        return PreTrainedConfig.from_pretrained(directory, **hub_kwargs)
+    except FileNotFoundError:
+        raise
+    except Exception as error:  # draccus and json raise many types; every one means the file is unusable
+        raise ValueError(
+            f"{config_file} is not a valid policy config ({type(error).__name__}: {error}). Use the config.json "
+            "that was saved with the checkpoint."
+        ) from error
+
+
+def _check_features_as_trained(config: RFMPConfig, directory: Path) -> None:
+    """Raise ValueError when `config` (made from an environment or a dataset, as `lerobot-eval` and `make_policy`
+    do) gives a feature another shape than the checkpoint's `config.json`."""
+    saved = json.loads((directory / "config.json").read_text())
+    features = {**config.input_features, **config.output_features}
+    for key, feature in {**saved.get("input_features", {}), **saved.get("output_features", {})}.items():
+        if key in features and tuple(features[key].shape) != tuple(feature["shape"]):
+            raise ValueError(
+                f"The checkpoint {directory} was trained with '{key}' of shape {tuple(feature['shape'])} on the "
+                f"manifold '{saved.get('manifold')}' (its config.json), but the environment or dataset it is used "
+                f"with gives {tuple(features[key].shape)}: use it where its features are (for the LASA environment, "
+                "the --env.manifold it was trained on)."
+            )
+
+
+def _check_processor_statistics(config: RFMPConfig, directory: Path) -> None:
+    """The normalization statistics saved beside the weights (LeRobot's processor state files, `*.safetensors`)
+    must be finite and fit the config's state and action; raises ValueError naming the file and the statistic."""
+    for path in sorted(directory.glob("*processor*.safetensors")):
+        try:
+            flat = load_file(path)
+        except (SafetensorError, OSError) as error:
+            raise ValueError(f"{path} cannot be read as a safetensors file ({error}): it is truncated.") from error
+        stats: dict[str, dict[str, Tensor]] = {}
+        for name, value in flat.items():
+            key, _, statistic = name.rpartition(".")
+            stats.setdefault(key, {})[statistic] = value
+        check_finite_statistics(stats, str(path))
+        for key, feature in (("observation.state", config.robot_state_feature), (ACTION, config.action_feature)):
+            for statistic, value in stats.get(key, {}).items():
+                if feature is not None and value.ndim == 1 and tuple(value.shape) != tuple(feature.shape):
+                    raise ValueError(
+                        f"The normalization statistic '{key}.{statistic}' in {path} has shape {tuple(value.shape)}, "
+                        f"but the config's '{key}' has {tuple(feature.shape)}: the processors are not this "
+                        "policy's. Use the files saved with the checkpoint."
+                    )
+
+
+def _training_steps() -> int | None:
+    """`--steps` of the `lerobot-train` run in this process, as LeRobot's parser reads it (also from the
+    `--config_path` file); None elsewhere, or where it is not given."""
+    from lerobot.configs import parser
+
+    if Path(sys.argv[0]).stem not in _TRAINING_PROGRAMS:
+        return None
+    steps = parser.parse_arg("steps")
+    config_path = parser.parse_arg("config_path")
+    if steps is None and config_path is not None and Path(config_path).is_file():
+        steps = json.loads(Path(config_path).read_text()).get("steps")
+    try:
+        return None if steps is None else int(steps)
+    except ValueError:
+        return None  # LeRobot's parser names what it cannot parse
 
 
 class RFMPModel(nn.Module):

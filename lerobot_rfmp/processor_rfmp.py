@@ -81,6 +81,21 @@ START_STATE_TOLERANCE = 0.01
 scale: where the action is the next state they differ by the first frames only (0.16 % on LASA at most)."""
 
 
+def check_finite_statistics(stats: dict[str, dict[str, Any]], source: str) -> None:
+    """Raise ValueError naming the feature, the statistic and `source` (where the statistics come from) if a
+    normalization statistic holds NaN or infinite values: normalized with it, every action would be NaN or inf."""
+    for key, named in stats.items():
+        for name, value in named.items():
+            values = torch.as_tensor(value)
+            if values.is_floating_point() and not torch.isfinite(values).all():
+                raise ValueError(
+                    f"The normalization statistic '{key}' '{name}' of {source} holds NaN or infinite values "
+                    f"({values.flatten()[:8].tolist()}): the dataset has non-finite frames, and every normalized "
+                    "value (and action) would be NaN or infinite. Remove or repair those frames and compute the "
+                    "dataset's statistics again."
+                )
+
+
 def check_state_normalized_as_action(config: RFMPConfig, stats: dict[str, dict[str, Any]]) -> None:
     """`start_from_state` takes the normalized state for a normalized action: both must be normalized alike, the
     same mode and statistics within `START_STATE_TOLERANCE` of the action's scale. Raises ValueError otherwise."""
@@ -126,6 +141,10 @@ def make_rfmp_pre_post_processors(
     that the normalization follows it; a policy built before resolves it the same way.
     """
     config.resolve_manifold(dataset_meta)
+    if dataset_stats is not None:
+        features = {**config.input_features, **config.output_features}
+        used = {key: value for key, value in dataset_stats.items() if key in features}
+        check_finite_statistics(used, "the dataset's statistics (meta/stats.json)")
     if config.start_from_state and dataset_stats is not None:
         check_state_normalized_as_action(config, dataset_stats)
     if not config.normalizes_per_factor:

@@ -70,10 +70,10 @@ def dataclass_settings(config) -> dict[str, object]:
 
 @contextlib.contextmanager
 def config_errors_logged(owner: str) -> Iterator[None]:
-    """Log the ValueError a config check raises, naming the `owner` (e.g. "RFMPConfig"), then let it propagate:
-    the log is what reaches the terminal through `lerobot-train`'s parser."""
+    """Log the ValueError or TypeError a config check raises, naming the `owner` (e.g. "RFMPConfig"), then let it
+    propagate: the log is what reaches the terminal through `lerobot-train`'s parser."""
     try:
         yield
-    except ValueError as error:
+    except (ValueError, TypeError) as error:
         logger.error("Invalid %s: %s", owner, error)
         raise

@@ -261,6 +261,7 @@ def test_the_sampler_runs_dopri5_at_any_time_on_r_n_only():
         ("euclidean:3,sphere", 7, "needs a size"),
         ("euclidean:3,sphere:3", 7, "total size 6"),
         ("euclidean:x", 2, "positive integer"),
+        ("euclidean:2,euclidean:0", 2, "'euclidean:0' in 'euclidean:2,euclidean:0': the size must be a positive"),
     ],
 )
 def test_bad_manifold_specs_are_clear_errors(spec, dim, message):

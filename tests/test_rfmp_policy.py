@@ -1,13 +1,19 @@
 """RFMPConfig and RFMPPolicy in Python: config errors, the observation vector, the loss, sampling, save/load."""
 
+import json
+import sys
+
 import pytest
 import torch
+from lerobot.configs import PreTrainedConfig
 from lerobot.configs.types import FeatureType, PolicyFeature
+from safetensors.torch import load_file, save_file
 
 from lerobot_rfmp.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.geometry.manifolds import make_manifold
 from lerobot_rfmp.geometry.ode_solvers import solve_flow, time_grid
-from lerobot_rfmp.modeling_rfmp import RFMPPolicy
+from lerobot_rfmp.modeling_rfmp import MANIFOLD_BUFFER, RFMPPolicy
+from lerobot_rfmp.processor_rfmp import make_rfmp_pre_post_processors
 from lerobot_rfmp.vector_field import MLPVectorField
 
 DIMS = {"euclidean": 2, "sphere": 3}
@@ -226,7 +232,7 @@ def test_ema_moves_towards_the_trained_weights_and_is_used_for_inference():
     policy = RFMPPolicy(make_config(ema_decay=0.999, smoothing_degree=None))
     with torch.no_grad():
         for p in policy.model.parameters():
-            p.add_(1.0)
+            p.add_(0.01)  # a small step: the policy refuses the infinite chunks that a step of 1 gives
     ema_before = [p.clone() for p in policy.ema_model.parameters()]
     policy.update()
     # The warm-up decay of the first update is 1/10, so the EMA moves 90 % of the way.
@@ -409,3 +415,173 @@ def test_sampling_settings_changed_after_loading_take_effect_and_structural_ones
     policy.config.horizon *= 2
     with pytest.raises(ValueError, match=r"\['horizon'\] of the policy's config changed after the policy was built"):
         policy.predict_action_chunk(frame)
+
+
+# Bad input, second round: numbers that would reach the actions, checkpoints that do not fit their config.
+
+
+def saved_checkpoint(directory, manifold="euclidean", **kwargs):
+    """A trained-for-one-update policy saved with its processors, as `lerobot-train` saves a checkpoint."""
+    config = make_config(manifold, **kwargs)
+    dim = DIMS[manifold]
+    stats = {
+        key: {"min": -torch.ones(dim), "max": torch.ones(dim), "mean": torch.zeros(dim), "std": torch.ones(dim)}
+        for key in ("observation.state", "action")
+    }
+    policy = RFMPPolicy(config)
+    policy.forward(training_batch(config))[0].backward()
+    policy.update()
+    policy.save_pretrained(directory)
+    for processor in make_rfmp_pre_post_processors(config, stats):
+        processor.save_pretrained(directory)
+    return directory
+
+
+def rewrite_weights(directory, change) -> None:
+    tensors = load_file(directory / "model.safetensors")
+    change(tensors)
+    save_file(tensors, directory / "model.safetensors")
+
+
+@pytest.mark.parametrize("manifold", ["euclidean", "sphere"])
+def test_a_noise_argument_that_is_not_a_base_sample_is_refused(manifold):
+    policy = RFMPPolicy(make_config(manifold))
+    frame = {"observation.state": random_states(manifold, 1)}
+    dim = DIMS[manifold]
+    with pytest.raises(ValueError, match="'noise' is not on the manifold .*NaN or infinite"):
+        policy.select_action(frame, noise=torch.full((1, dim), float("nan")))
+    with pytest.raises(
+        ValueError,
+        match=rf"`noise` must be a tensor of shape \(1, {dim}\), a base sample per batch row. Got \(1, {dim + 1}\)",
+    ):
+        policy.predict_action_chunk(frame, noise=torch.zeros(1, dim + 1))
+    if manifold == "sphere":
+        with pytest.raises(ValueError, match="'noise' is not on the manifold 'sphere'.*off unit norm"):
+            policy.predict_action_chunk(frame, noise=torch.zeros(1, dim))
+
+
+@pytest.mark.parametrize("manifold", ["euclidean", "sphere"])
+def test_a_chunk_that_is_not_finite_is_an_error_never_an_action(manifold):
+    policy = RFMPPolicy(make_config(manifold))
+    with torch.no_grad():
+        policy.ema_model.vector_field.output.bias.fill_(float("nan"))
+    frame = {"observation.state": random_states(manifold, 1)}
+    message = f"The action chunk the policy computed is not on its manifold '{manifold}': it contains NaN"
+    with pytest.raises(RuntimeError, match=message):
+        policy.select_action(frame)
+    with pytest.raises(RuntimeError, match="weights or normalization statistics with NaN"):
+        policy.predict_action_chunk(frame)
+    assert not policy._action_queue and policy._last_chunk is None
+
+
+def test_non_finite_dataset_statistics_are_refused_when_the_processors_are_made():
+    config = make_config()
+    stats = {
+        key: {"min": torch.tensor([-1.0, -2.0]), "max": torch.tensor([1.0, 2.0])}
+        for key in ("action", "observation.state")
+    }
+    stats["action"]["max"] = torch.tensor([1.0, float("inf")])
+    with pytest.raises(ValueError, match=r"'action' 'max' of the dataset's statistics \(meta/stats.json\) holds NaN"):
+        make_rfmp_pre_post_processors(config, stats)
+
+
+def test_loading_refuses_weights_with_nan_and_missing_or_unexpected_tensors(tmp_path):
+    directory = saved_checkpoint(tmp_path)
+    original = load_file(directory / "model.safetensors")
+    rewrite_weights(directory, lambda t: t["ema_model.vector_field.output.weight"].fill_(float("nan")))
+    with pytest.raises(
+        ValueError, match=r"weights \['ema_model.vector_field.output.weight'\] of .*model.safetensors hold NaN"
+    ):
+        RFMPPolicy.from_pretrained(directory)
+    save_file({k: v for k, v in original.items() if not k.startswith("ema_model.")}, directory / "model.safetensors")
+    with pytest.raises(
+        ValueError, match=r"model.safetensors does not hold .* missing \['ema_model.*more, unexpected none"
+    ):
+        RFMPPolicy.from_pretrained(directory)
+    save_file({**original, "extra": torch.zeros(1)}, directory / "model.safetensors")
+    with pytest.raises(ValueError, match=r"missing none, unexpected \['extra'\]"):
+        RFMPPolicy.from_pretrained(directory)
+    # A checkpoint saved before the weights recorded their manifold still loads, with the same weights.
+    save_file({k: v for k, v in original.items() if k != MANIFOLD_BUFFER}, directory / "model.safetensors")
+    loaded = RFMPPolicy.from_pretrained(directory)
+    assert all(torch.equal(loaded.state_dict()[k], v) for k, v in original.items())
+
+
+def test_loading_refuses_a_config_whose_manifold_or_horizon_is_not_the_weights(tmp_path):
+    directory = saved_checkpoint(tmp_path, "sphere")
+    config_file = directory / "config.json"
+    saved = json.loads(config_file.read_text())
+    config_file.write_text(json.dumps({**saved, "manifold": "euclidean"}))
+    with pytest.raises(ValueError, match="trained on the manifold 'sphere:3', but the config says 'euclidean'"):
+        RFMPPolicy.from_pretrained(directory)
+    config_file.write_text(json.dumps({**saved, "horizon": 8, "n_action_steps": 1}))
+    with pytest.raises(
+        ValueError,
+        match=r"has shape \(64, 56\); the policy its config.json describes has \(64, 32\).*horizon \(8, chunks of 8 x 3",
+    ):
+        RFMPPolicy.from_pretrained(directory)
+
+
+def test_loading_names_a_truncated_weights_file_and_a_config_json_that_does_not_parse(tmp_path):
+    directory = saved_checkpoint(tmp_path)
+    weights = directory / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:100])
+    with pytest.raises(ValueError, match=r"model.safetensors cannot be read as a safetensors file .*truncated"):
+        RFMPPolicy.from_pretrained(directory)
+    (directory / "config.json").write_text('{"type": "rfmp", "horizon": ')
+    with pytest.raises(ValueError, match=r"config.json is not a valid policy config"):
+        RFMPPolicy.from_pretrained(directory)
+
+
+def test_loading_refuses_non_finite_or_misfit_statistics_in_the_processor_files(tmp_path):
+    directory = saved_checkpoint(tmp_path)
+    (statistics,) = directory.glob("policy_postprocessor*.safetensors")
+    tensors = load_file(statistics)
+    save_file({**tensors, "action.max": torch.tensor([1.0, float("nan")])}, statistics)
+    with pytest.raises(ValueError, match=rf"'action' 'max' of {statistics} holds NaN"):
+        RFMPPolicy.from_pretrained(directory)
+    save_file({**tensors, "action.max": torch.ones(3)}, statistics)
+    with pytest.raises(ValueError, match=r"'action.max' in .* has shape \(3,\), but the config's 'action' has \(2,\)"):
+        RFMPPolicy.from_pretrained(directory)
+
+
+def test_a_checkpoint_used_with_features_of_other_shapes_says_so(tmp_path):
+    # As `lerobot-eval` loads an R^2 checkpoint for the sphere environment: the action from the environment (3-D).
+    directory = saved_checkpoint(tmp_path, start_from_state=True)
+    config = PreTrainedConfig.from_pretrained(directory)
+    config.output_features = {"action": PolicyFeature(FeatureType.ACTION, (3,))}
+    with pytest.raises(
+        ValueError, match=r"trained with 'action' of shape \(2,\) on the manifold 'euclidean'.*gives \(3,\)"
+    ):
+        RFMPPolicy.from_pretrained(directory, config=config)
+
+
+def test_n_action_steps_changed_after_loading_is_checked_at_the_next_replan(tmp_path):
+    policy = RFMPPolicy.from_pretrained(saved_checkpoint(tmp_path))
+    frame = {"observation.state": torch.tensor([[0.2, -0.4]])}
+    policy.config.n_action_steps = 0
+    with pytest.raises(ValueError, match="`n_action_steps` must be >= 1. Got 0."):
+        policy.select_action(frame)
+    with pytest.raises(ValueError, match="`n_action_steps` must be >= 1. Got 0."):
+        policy.reset()
+    policy.config.n_action_steps = 4
+    with pytest.raises(ValueError, match="`n_action_steps` changed from 1 to 4 within an episode: call reset"):
+        policy.select_action(frame)
+    policy.reset()
+    policy.select_action(frame)
+    assert len(policy._action_queue) == 3
+
+
+def test_a_horizon_out_of_proportion_names_its_cost():
+    with pytest.raises(ValueError, match=r"`horizon` 100000 is out of proportion: .* 9e\+07 \(343 MiB in float32\)"):
+        RFMPPolicy(make_config(horizon=100000))
+
+
+@pytest.mark.parametrize("steps", ["-5", "0"])
+def test_lerobot_train_steps_below_one_are_refused_before_training(steps, monkeypatch):
+    policy = RFMPPolicy(make_config())
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/lerobot-train", "--policy.type=rfmp", f"--steps={steps}"])
+    with pytest.raises(ValueError, match=f"lerobot-train's `--steps` is {steps}: the RFMP policy would not be trained"):
+        policy.get_optim_params()
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/lerobot-train", "--policy.type=rfmp", "--steps=1"])
+    policy.get_optim_params()

@@ -7,6 +7,7 @@ operation broadcasts over the leading dimensions, so an action chunk (..., T_a, 
 """
 
 import functools
+import itertools
 import math
 
 import geoopt
@@ -84,7 +85,7 @@ def parse_manifold_spec(spec: str, dim: int | None = None) -> list[tuple[str, in
     for part in parts:
         name, _, size = part.partition(":")
         _factor(name)  # validates the name
-        if size and not size.isdigit():
+        if size and (not size.isdigit() or int(size) == 0):
             raise ValueError(f"Malformed manifold factor '{part}' in '{spec}': the size must be a positive integer.")
         factors.append((name, int(size) if size else None))
     if len(factors) == 1:
@@ -125,6 +126,23 @@ def factor_slices(spec: str, dim: int) -> tuple[tuple[str, slice], ...]:
         slices.append((name, slice(start, start + size)))
         start += size
     return tuple(slices)
+
+
+def factor_codes(spec: str, dim: int) -> torch.Tensor:
+    """The manifold per dimension as integers (dim,): 2 x the factor's index, plus 1 on a sphere factor. A policy
+    keeps them with its weights, so that a checkpoint shows the manifold it was trained on (`spec_of_codes`)."""
+    codes = [
+        2 * index + (name == "sphere")
+        for index, (name, size) in enumerate(parse_manifold_spec(spec, dim))
+        for _ in range(size)
+    ]
+    return torch.tensor(codes, dtype=torch.long)
+
+
+def spec_of_codes(codes: torch.Tensor) -> str:
+    """The manifold spec of `factor_codes`: "euclidean:2" or "sphere:3" for one factor, a product otherwise."""
+    factors = [(code, len(list(group))) for code, group in itertools.groupby(codes.tolist())]
+    return ",".join(f"{'sphere' if code % 2 else 'euclidean'}:{size}" for code, size in factors)
 
 
 def check_point_on_manifold(x: torch.Tensor, spec: str, atol: float) -> tuple[bool, str | None]:
