@@ -12,6 +12,8 @@ import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields
 
+import numpy as np
+
 logger = logging.getLogger(__name__)
 
 
@@ -61,6 +63,16 @@ def check_numeric_settings(settings: Mapping[str, object], intervals: Mapping[st
         value = settings[name]
         if value is not None and any(number not in interval for number in _numbers(value)):
             raise ValueError(f"`{name}` must be {interval}. Got {value}.")
+
+
+def check_number_types(settings: Mapping[str, object], integers: tuple[str, ...] = ()) -> None:
+    """Raise TypeError unless every one of `settings` is a real number (not a bool), and those named in `integers`
+    integers: a wrong type is named where it is given, not where the number is used."""
+    for name, value in settings.items():
+        integer = name in integers
+        kinds = (int, np.integer) if integer else (int, float, np.integer, np.floating)
+        if isinstance(value, bool) or not isinstance(value, kinds):
+            raise TypeError(f"`{name}` must be {'an integer' if integer else 'a real number'}. Got {value!r}.")
 
 
 def dataclass_settings(config) -> dict[str, object]:

@@ -1,5 +1,7 @@
 """The LASA gymnasium environment and its LeRobot configuration."""
 
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -102,6 +104,35 @@ def test_episode_length():
     assert not results[-1][-1]["is_success"]  # far from the goal after 30 steps
 
 
+def test_step_before_reset_and_after_the_episode_end_is_refused():
+    env = LasaEnv(episode_length=3)
+    action = np.zeros(2, dtype=np.float32)
+    with pytest.raises(gym.error.ResetNeeded, match=r"Call `reset\(\)` before `step\(\)`"):
+        env.step(action)
+    env.reset(seed=0)
+    *_, truncated, info = [env.step(action) for _ in range(3)][-1]
+    assert truncated and "dtw_distance" in info
+    with pytest.raises(gym.error.ResetNeeded, match="ended .* after its `episode_length` of 3 steps"):
+        env.step(action)
+    env.reset(seed=0)
+    assert not env.step(action)[3]
+
+
+@pytest.mark.parametrize(
+    ("manifold", "start_noise"), [("euclidean", 1e37), ("sphere", 1e308), ("pose", 1e37), ("euclidean", 1e300)]
+)
+def test_a_start_noise_whose_starts_overflow_is_refused(manifold, start_noise):
+    with pytest.raises(ValueError, match=re.escape(f"`start_noise` {start_noise} times the demonstrations' extent")):
+        LasaEnv(manifold=manifold, start="random", start_noise=start_noise)
+
+
+def test_huge_start_noise_on_the_sphere_gives_starts_on_the_sphere():
+    env = LasaEnv(manifold="sphere", start="random", start_noise=1e160)
+    for seed in range(5):
+        observation, _ = env.reset(seed=seed)
+        assert abs(np.linalg.norm(observation["agent_pos"]) - 1) < 1e-6
+
+
 def test_sphere_actions_are_projected():
     env = LasaEnv(manifold="sphere")
     env.reset(seed=0)
@@ -157,6 +188,22 @@ def test_bad_numeric_settings_are_named(setting, message):
     with pytest.raises(ValueError, match=message):
         LasaEnv(**setting)
     with pytest.raises(ValueError, match=message):
+        LasaEnvConfig(**setting)
+
+
+@pytest.mark.parametrize(
+    ("setting", "message"),
+    [
+        ({"goal_tolerance": None}, "`goal_tolerance` must be a real number. Got None."),
+        ({"episode_length": "100"}, "`episode_length` must be an integer. Got '100'."),
+        ({"episode_length": 100.0}, "`episode_length` must be an integer. Got 100.0."),
+        ({"start_noise": True}, "`start_noise` must be a real number. Got True."),
+    ],
+)
+def test_settings_of_the_wrong_type_are_named_at_construction(setting, message):
+    with pytest.raises(TypeError, match=message):
+        LasaEnv(**setting)
+    with pytest.raises(TypeError, match=message):
         LasaEnvConfig(**setting)
 
 

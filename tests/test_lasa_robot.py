@@ -159,6 +159,13 @@ def test_bad_robot_settings(settings, message):
         LasaRobotConfig(**settings)
 
 
+def test_a_start_noise_of_the_wrong_type_or_whose_starts_overflow_is_refused(tmp_path):
+    with pytest.raises(TypeError, match="`start_noise` must be a real number. Got '0.1'."):
+        LasaRobotConfig(start_noise="0.1")
+    with pytest.raises(ValueError, match=r"`start_noise` 1e\+300 times the demonstrations' extent"):
+        make_robot(tmp_path, start="random", start_noise=1e300)
+
+
 def test_lerobot_finds_the_robot_and_the_inference_time_step_through_the_plugin(tmp_path):
     code = (
         "from pathlib import Path\n"

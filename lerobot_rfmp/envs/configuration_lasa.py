@@ -12,10 +12,11 @@ from lerobot_rfmp.envs.lasa_env import (
     SETTING_INTERVALS,
     STARTS,
     check_obs_type,
+    check_settings,
 )
 from lerobot_rfmp.lasa import LasaDemonstrations, load_demonstrations
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
-from lerobot_rfmp.validation import check_numeric_settings, config_errors_logged
+from lerobot_rfmp.validation import config_errors_logged
 
 
 @EnvConfig.register_subclass("lasa")
@@ -80,7 +81,7 @@ class LasaEnvConfig(EnvConfig):
 
     def _checked_demonstrations(self) -> LasaDemonstrations:
         """The demonstrations of `task` on `manifold`, after checking every setting against them."""
-        check_numeric_settings({name: getattr(self, name) for name in SETTING_INTERVALS}, SETTING_INTERVALS)
+        check_settings({name: getattr(self, name) for name in SETTING_INTERVALS})
         check_obs_type(self.manifold, self.obs_type)
         if self.start not in STARTS:
             raise ValueError(f"`start` must be one of {STARTS}. Got {self.start!r}.")

@@ -13,7 +13,7 @@ from lerobot_rfmp.lasa.poses import planar_view
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
 from lerobot_rfmp.metrics import demonstration_bounds, dtw_distance, normalized_coordinates, pointwise_distance
 from lerobot_rfmp.quaternions import quaternion_distance
-from lerobot_rfmp.validation import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, check_numeric_settings
+from lerobot_rfmp.validation import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, check_number_types, check_numeric_settings
 
 LASA_GYM_ID = "lerobot_rfmp/LASA-v0"
 DEFAULT_EPISODE_LENGTH = 250
@@ -21,6 +21,7 @@ OBS_TYPES = ("state", "pixels", "pixels_agent_pos", "environment_state_agent_pos
 STARTS = ("demo", "random")
 # The valid values of the numeric settings, shared with `--env.type=lasa`'s config.
 SETTING_INTERVALS = {"start_noise": NON_NEGATIVE, "episode_length": AT_LEAST_ONE, "goal_tolerance": POSITIVE}
+INTEGER_SETTINGS = ("episode_length",)
 PIXEL_OBS_TYPES = ("pixels", "pixels_agent_pos")
 # The largest position coordinate on R^2: observations are float32.
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
@@ -76,6 +77,13 @@ def _projected(point: np.ndarray, manifold: str, what: str) -> np.ndarray:
         return np.concatenate([point[_POSITION], quaternion, np.clip(point[_GRIPPER], 0.0, 1.0)])
     _within_float32(point, f"{what} (a position)")
     return point
+
+
+def check_settings(settings: dict[str, object]) -> None:
+    """Raise TypeError or ValueError naming the first of the numeric `settings` (those of `SETTING_INTERVALS`) that
+    is not a number of its type, not finite, or outside its interval."""
+    check_number_types(settings, integers=INTEGER_SETTINGS)
+    check_numeric_settings(settings, {name: SETTING_INTERVALS[name] for name in settings})
 
 
 def project_action(action, manifold: str, dim: int) -> np.ndarray:
@@ -157,14 +165,16 @@ class LasaEnv(gym.Env):
       the next one in turn (the counter continues after the last demonstration used).
     - `start="random"`: the start of a random demonstration plus Gaussian noise of standard deviation
       `start_noise * extent` per ambient coordinate, normalized back onto S^2 on the sphere (per factor on a pose,
-      with that factor's extent: the quaternion normalized, the gripper clipped to [0, 1]).
+      with that factor's extent: the quaternion normalized, the gripper clipped to [0, 1]). A `start_noise` whose
+      starts would overflow the float32 states is refused when the environment is made.
 
     `reset` returns `info["demo_index"]`, the demonstration whose start was used.
 
     ## Episode End
 
     The episode is truncated after `episode_length` steps; it never terminates. Register or make it with a
-    matching `max_episode_steps` (the registered default matches the default `episode_length`).
+    matching `max_episode_steps` (the registered default matches the default `episode_length`). `step` before the
+    first `reset` or after the episode's last step raises gymnasium's `ResetNeeded`.
 
     ## Arguments
 
@@ -210,10 +220,7 @@ class LasaEnv(gym.Env):
             raise ValueError(
                 f"`render_mode` must be None or one of {self.metadata['render_modes']}. Got {render_mode!r}."
             )
-        check_numeric_settings(
-            {"start_noise": start_noise, "episode_length": episode_length, "goal_tolerance": goal_tolerance},
-            SETTING_INTERVALS,
-        )
+        check_settings({"start_noise": start_noise, "episode_length": episode_length, "goal_tolerance": goal_tolerance})
         self.demos = load_demonstrations(shape, manifold)
         self.manifold = manifold
         self.obs_type = obs_type
@@ -243,6 +250,7 @@ class LasaEnv(gym.Env):
         self._low, self._high = demonstration_bounds(self.demos.positions)
         self._normalized_demos = self._normalize(self.demos.positions)
         self._extent = self._distance_to_goal(points).max(axis=0)
+        self._check_start_noise()
         self._next_demo = 0
         self._path: list[np.ndarray] = []
 
@@ -276,6 +284,18 @@ class LasaEnv(gym.Env):
             return self.start_noise * per_factor
         return self.start_noise * self._extent[0]
 
+    def _check_start_noise(self) -> None:
+        """Refuse a `start_noise` whose random starts overflow: a noise scale beyond float64, or positions (R^2, a
+        pose's position) whose noise alone reaches the float32 range of the observations."""
+        scale = np.broadcast_to(self._noise_scale(), self.demos.dim)
+        position = slice(None) if self.manifold == "euclidean" else _POSITION if self.manifold == "pose" else []
+        if not np.all(np.isfinite(scale)) or np.any(scale[position] > _FLOAT32_MAX):
+            raise ValueError(
+                f"`start_noise` {self.start_noise} times the demonstrations' extent {self._extent.tolist()} gives "
+                f"start noise of standard deviation {scale.max():.3g}, beyond the range of the states (float32 up "
+                "to 3.4e38): the random starts would overflow. Choose a `start_noise` of a few units at most."
+            )
+
     def _observation(self) -> dict[str, np.ndarray]:
         observation = {}
         if "agent_pos" in self.observation_space.spaces:
@@ -296,15 +316,23 @@ class LasaEnv(gym.Env):
             demo_index = int(self.np_random.integers(self.demos.n_demos))
             noise = self.np_random.normal(scale=self._noise_scale(), size=self.demos.dim)
             position = self.demos.positions[demo_index, 0] + noise
-            if self.manifold == "sphere":
-                position = position / np.linalg.norm(position)
-            elif self.manifold in POSE_MANIFOLDS:
-                position = _projected(position, self.manifold, "The start")
+            norm = np.linalg.norm(position)
+            if self.manifold == "sphere" and 0 < norm < np.inf:
+                position = position / norm
+            else:  # a sphere start whose norm overflows is scaled first (`_unit`); the others are checked
+                position = _projected(position, self.manifold, f"The random start (start_noise={self.start_noise})")
         # The path is kept in float32, the precision of the observations, so that pictures match the dataset's.
         self._path = [position.astype(np.float32)]
         return self._observation(), {"demo_index": demo_index}
 
     def step(self, action: np.ndarray):
+        if not self._path:
+            raise gym.error.ResetNeeded("Call `reset()` before `step()`: the episode has no start yet.")
+        if len(self._path) > self.episode_length:
+            raise gym.error.ResetNeeded(
+                f"The episode ended (truncated) after its `episode_length` of {self.episode_length} steps, where "
+                "its success was decided: call `reset()` to start the next one."
+            )
         self._path.append(project_action(action, self.manifold, self.demos.dim).astype(np.float32))
 
         position = self._normalize(self._path[-1].astype(np.float64))

@@ -4,9 +4,9 @@ from dataclasses import dataclass
 
 from lerobot.robots.config import RobotConfig
 
-from lerobot_rfmp.envs.lasa_env import SETTING_INTERVALS, STARTS
+from lerobot_rfmp.envs.lasa_env import STARTS, check_settings
 from lerobot_rfmp.lasa import load_demonstrations
-from lerobot_rfmp.validation import check_numeric_settings, config_errors_logged
+from lerobot_rfmp.validation import config_errors_logged
 
 
 @RobotConfig.register_subclass("lasa_sim")
@@ -40,5 +40,5 @@ class LasaRobotConfig(RobotConfig):
                 raise ValueError(f"`start` must be one of {STARTS}. Got {self.start!r}.")
             if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
                 raise ValueError(f"`seed` must be a non-negative integer. Got {self.seed!r}.")
-            check_numeric_settings({"start_noise": self.start_noise}, {"start_noise": SETTING_INTERVALS["start_noise"]})
+            check_settings({"start_noise": self.start_noise})
             load_demonstrations(self.shape, self.manifold)  # a ValueError names the valid shapes and manifolds
