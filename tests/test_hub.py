@@ -344,3 +344,28 @@ def test_hub_command_checks_its_paths_before_anything_else(tmp_path, capsys):
         assert exit_info.value.code == 2
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("contents", "message"),
+    [
+        ("[]", "holds a JSON list, not lerobot-eval's results"),
+        ("{}", "has no evaluated episodes ('n_episodes' of its overall results is None)"),
+        ('{"per_episode": [1, 2, 3]}', "has no evaluated episodes"),
+        ('{"overall": {"n_episodes": 0, "pc_success": 50.0}}', "'n_episodes' of its overall results is 0"),
+        ('{"overall": {"n_episodes": 2, "pc_success": NaN}}', "has no success rate ('pc_success' of its overall"),
+        ("{", "is not JSON"),
+    ],
+)
+def test_hub_command_refuses_eval_results_without_episodes_or_a_success_rate(contents, message, tmp_path, capsys):
+    checkpoint = tmp_path / "pretrained_model"
+    checkpoint.mkdir()
+    for name in ("config.json", "model.safetensors"):
+        (checkpoint / name).write_text("{}")
+    eval_info = tmp_path / "eval_info.json"
+    eval_info.write_text(contents)
+    with pytest.raises(SystemExit) as exit_info:
+        push_eval_results_main(["--checkpoint", str(checkpoint), "--eval-info", str(eval_info), "--repo-id", "u/n"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert f"{eval_info} " in err and message in err and "Traceback" not in err

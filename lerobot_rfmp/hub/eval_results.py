@@ -2,12 +2,41 @@
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 from huggingface_hub import HfApi
 
 from .checks import MissingHubTokenError, check_repo_id, check_token
 from .model_card import policy_model_card
+
+
+def read_eval_info(path: Path) -> dict:
+    """The contents of a `lerobot-eval` `eval_info.json`; raises ValueError naming the file unless it is a JSON
+    object whose overall results ("overall", or the object itself) hold at least one episode (`n_episodes`) and a
+    finite success rate (`pc_success`): a card without them would say that no results were provided."""
+    try:
+        eval_info = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ValueError(f"{path} is not JSON ({error}); pass the eval_info.json that lerobot-eval wrote.") from error
+    overall = eval_info.get("overall", eval_info) if isinstance(eval_info, dict) else None
+    if not isinstance(overall, dict):
+        raise ValueError(  # noqa: TRY004  (a file's contents: the command reports ValueErrors as usage errors)
+            f"{path} holds a JSON {type(eval_info).__name__}, not lerobot-eval's results (an object with "
+            "'overall': {'pc_success': ..., 'n_episodes': ...}); pass the eval_info.json that lerobot-eval wrote."
+        )
+    episodes, success = overall.get("n_episodes"), overall.get("pc_success")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(
+            f"{path} has no evaluated episodes ('n_episodes' of its overall results is {episodes!r}): there are no "
+            "results to put on the card. Pass the eval_info.json of a lerobot-eval run with --eval.n_episodes >= 1."
+        )
+    if isinstance(success, bool) or not isinstance(success, int | float) or not math.isfinite(success):
+        raise ValueError(
+            f"{path} has no success rate ('pc_success' of its overall results is {success!r}): there are no "
+            "results to put on the card. Pass the eval_info.json that lerobot-eval wrote."
+        )
+    return eval_info
 
 
 def push_eval_results(
@@ -39,6 +68,7 @@ def push_eval_results(
         )
     if not eval_info_path.is_file():
         raise ValueError(f"{eval_info_path} does not exist; pass the eval_info.json that lerobot-eval wrote.")
+    eval_info = read_eval_info(eval_info_path)
     policy = RFMPPolicy.from_pretrained(checkpoint)
     repo_id = check_repo_id(repo_id or policy.config.repo_id, "repo_id")
     check_token("write the card on the Hub's web page")
@@ -56,7 +86,7 @@ def push_eval_results(
         policy.config.tags,
         cfg=cfg,
         dataset_meta=dataset_meta,
-        eval_info=json.loads(eval_info_path.read_text()),
+        eval_info=eval_info,
         eval_command=eval_command,
     )
     info = HfApi().upload_file(
