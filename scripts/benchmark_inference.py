@@ -38,6 +38,7 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature
 
 from lerobot_rfmp.configuration_rfmp import RFMPConfig
+from lerobot_rfmp.experiments.commands import check_output_files
 from lerobot_rfmp.inference_timing import time_action_chunks
 from lerobot_rfmp.modeling_rfmp import RFMPPolicy
 
@@ -329,6 +330,7 @@ def main(argv: list[str] | None = None) -> None:
         "--inputs", nargs="+", choices=("state", "visuomotor"), default=["state", "visuomotor"], help="rows to time"
     )
     args = parser.parse_args(argv)
+    check_output_files(parser, {"--output": args.output})
 
     start = time.perf_counter()
     rows = benchmark(args)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import torch
 
+from lerobot_rfmp.experiments.commands import check_output_files
 from lerobot_rfmp.vision import ImageEncoder
 
 
@@ -39,6 +40,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--output", type=Path, default=Path("outputs/profile_image_encoder.json"))
     args = parser.parse_args(argv)
+    check_output_files(parser, {"--output": args.output})
     torch.manual_seed(0)
     images = torch.rand(args.batch_size, 3, 48, 48)
     rows = []

@@ -1,8 +1,12 @@
 """Bad input through the command lines a user types: each refused with a message that names the setting and the
 value, before any work is done. (The Python-level checks are next to the code they guard, in the other modules.)"""
 
+from pathlib import Path
+
 import pytest
 from commands import BIN, run
+
+from lerobot_rfmp.experiments import continuation, main_job, rtc_emulation
 
 
 @pytest.mark.slow
@@ -39,3 +43,79 @@ def test_lerobot_eval_shows_why_an_environment_setting_is_refused(tmp_path):
         fails=True,
     )
     assert "Invalid LasaEnvConfig: `start_noise` must be a finite number. Got nan." in output
+
+
+# The scripts, in-process: every argument and path checked before anything is deleted, written or computed.
+
+
+def user_folder(path: Path) -> Path:
+    path.mkdir(parents=True)
+    (path / "notes.txt").write_text("the user's own file")
+    return path
+
+
+def main_job_error(argv: list[str], capsys) -> str:
+    with pytest.raises(SystemExit) as exit_info:
+        main_job.main([str(part) for part in argv])
+    assert exit_info.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_main_job_with_a_mistyped_shape_deletes_nothing(tmp_path, capsys):
+    output_dir = user_folder(tmp_path / "D")
+    err = main_job_error(["--fresh", "--output-dir", output_dir, "--shape", "sshape"], capsys)
+    assert "argument --shape: invalid choice: 'sshape'" in err
+    assert (output_dir / "notes.txt").read_text() == "the user's own file"
+
+
+def test_main_job_refuses_an_output_dir_it_did_not_create(tmp_path, capsys):
+    output_dir = user_folder(tmp_path / "D")
+    for fresh in (["--fresh"], []):
+        err = main_job_error([*fresh, "--output-dir", output_dir, "--data-dir", tmp_path / "data"], capsys)
+        assert f"--output-dir {output_dir} holds files that this job did not write (it has no .rfmp_main_job)" in err
+        assert sorted(output_dir.iterdir()) == [output_dir / "notes.txt"]
+
+
+def test_main_job_refuses_a_data_folder_that_is_not_a_dataset(tmp_path, capsys):
+    user_folder(tmp_path / "data" / "lasa_sshape_sphere")
+    err = main_job_error(["--output-dir", tmp_path / "D", "--data-dir", tmp_path / "data"], capsys)
+    assert f"{tmp_path / 'data' / 'lasa_sshape_sphere'} (under --data-dir) exists but is not a converted" in err
+    assert not (tmp_path / "D").exists()
+
+
+def test_main_job_converts_into_an_empty_data_folder_and_fresh_starts_over_in_its_own(tmp_path, monkeypatch):
+    commands = []
+
+    def first_command_only(command, log):  # the conversion: stop there, before the long training
+        commands.append(command)
+        raise SystemExit("stopped after the first command")
+
+    monkeypatch.setattr(main_job, "run_command", first_command_only)
+    dataset = tmp_path / "data" / "lasa_sshape_euclidean"
+    dataset.mkdir(parents=True)
+    output_dir = tmp_path / "D"
+    for _ in range(2):  # the second run deletes the first one's directory, which it marked as its own
+        with pytest.raises(SystemExit, match="stopped after the first command"):
+            main_job.main(["--fresh", "--output-dir", str(output_dir), "--data-dir", str(tmp_path / "data")])
+        assert (output_dir / main_job.JOB_MARKER).is_file()
+    assert [command[:2] for command in commands] == [["lerobot-rfmp-convert-lasa", "--shape"]] * 2
+    assert commands[0][commands[0].index("--root") + 1] == str(dataset)
+
+
+@pytest.mark.parametrize(
+    ("module", "argv"),
+    [
+        (rtc_emulation, ["--checkpoint", "unused", "--manifold", "euclidean", "--output"]),
+        (continuation, ["--run", "a=unused:Sshape:euclidean", "--output"]),
+    ],
+)
+def test_scripts_check_their_output_files_before_their_work(module, argv, tmp_path, capsys):
+    (tmp_path / "a_file").write_text("")
+    for output, message in [
+        (tmp_path, f"--output {tmp_path} is a directory: name the file to write in it"),
+        (tmp_path / "a_file" / "rows.json", f"{tmp_path / 'a_file'} is a file, not a directory"),
+    ]:
+        with pytest.raises(SystemExit) as exit_info:
+            module.main([*argv, str(output)])
+        assert exit_info.value.code == 2
+        assert message in capsys.readouterr().err

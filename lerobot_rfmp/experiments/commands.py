@@ -1,5 +1,7 @@
-"""Running a command-line tool (`lerobot-train`, `lerobot-eval`, the LASA converter) with its output in a log."""
+"""Running a command-line tool (`lerobot-train`, `lerobot-eval`, the LASA converter) with its output in a log, and
+checking the files a script will write before it starts its work."""
 
+import argparse
 import os
 import re
 import subprocess
@@ -39,3 +41,19 @@ def run_command(command: list[str], log: Path) -> float:
             + "".join(log.read_text(errors="replace").splitlines(True)[-30:])
         )
     return time.perf_counter() - start
+
+
+def check_output_files(parser: argparse.ArgumentParser, files: dict[str, Path | None]) -> None:
+    """Exit with a usage error naming the flag unless each of `files` ({flag: path}; None: not asked for) can be
+    written: not a directory, with no file among its parents, in a writable directory. Checked before the work,
+    which otherwise ends in an error after it."""
+    for flag, path in files.items():
+        if path is None:
+            continue
+        if path.is_dir():
+            parser.error(f"{flag} {path} is a directory: name the file to write in it, e.g. {path / 'results.json'}.")
+        existing = next(parent for parent in path.absolute().parents if parent.exists())
+        if not existing.is_dir():
+            parser.error(f"{flag} {path} cannot be written: {existing} is a file, not a directory.")
+        if not os.access(existing, os.W_OK):
+            parser.error(f"{flag} {path} cannot be written: {existing} is not writable.")

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..configuration_rfmp import CONTINUATION_SETTINGS, RFMPConfig
+from .commands import check_output_files
 
 # The settings of the chunk continuation and the replanning cadence (`n_action_steps`), at RFMPConfig's defaults:
 # every option below sets all of them, so that a row means the same on every checkpoint, also on one saved with other
@@ -199,7 +200,7 @@ def parse_run(text: str) -> tuple[str, tuple[Path, str, str]]:
     return name, (Path(parts[0]), parts[1], parts[2])
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--run", type=parse_run, action="append", required=True, help="NAME=CHECKPOINT:SHAPE:MANIFOLD")
     parser.add_argument("--temperatures", type=float, nargs="+", default=list(TEMPERATURES))
@@ -209,7 +210,8 @@ def main() -> None:
     parser.add_argument("--draws", type=int, default=1, help="rollouts from each start, with other seeds (1)")
     parser.add_argument("--output", type=Path, required=True, help="the JSON file of the rows")
     parser.add_argument("--figure", type=Path, help="a PNG of the rollouts before and after (R^2 and S^2 runs)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    check_output_files(parser, {"--output": args.output, "--figure": args.figure})
     print(TABLE_HEADER, flush=True)
     runs = dict(args.run)
     variants = {name: VARIANTS[name] for name in args.variants}

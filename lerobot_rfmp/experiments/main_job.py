@@ -2,7 +2,8 @@
 `lerobot-eval` (from the demonstration starts with several seeds and from random starts), then write a PNG of the
 rollouts over the demonstrations and the metrics (JSON and a Markdown table).
 
-Each step is skipped when its output exists, so an interrupted run resumes; `--fresh` starts over. `--shape WShape
+Each step is skipped when its output exists, so an interrupted run resumes; `--fresh` starts over (it deletes only
+an output directory the job made, marked by its `.rfmp_main_job` file). `--shape WShape
 --manifolds sphere` runs the same pipeline, with the same training settings, on another LASA shape.
 """
 
@@ -14,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..lasa import AVAILABLE_SHAPES
 from .commands import run_command
 from .definitions import CONFIGS_DIR, RANDOM_STARTS
 from .figures import plot_main_job_rollouts
@@ -21,17 +23,49 @@ from .tables import main_job_table
 
 MANIFOLDS = ("euclidean", "sphere")
 DEMO_EVAL_SEEDS = (0, 1, 2)
+JOB_MARKER = ".rfmp_main_job"
+"""The file the job writes into its output directory: `--fresh` deletes only a directory that holds it."""
+
+
+def dataset_root(data_dir: Path, shape: str, manifold: str) -> Path:
+    return data_dir / f"lasa_{shape.lower()}_{manifold}"
+
+
+def is_converted(dataset: Path) -> bool:
+    """Whether `dataset` holds a converted dataset (its `meta/info.json`); an empty directory is converted into."""
+    return (dataset / "meta" / "info.json").is_file()
+
+
+def check_paths(output_dir: Path, data_dir: Path, shape: str, manifolds: list[str]) -> None:
+    """Raise ValueError naming the path, before anything is written or deleted, for an output directory this job
+    did not create (a file, or a non-empty directory without `JOB_MARKER`) or a dataset directory that is neither a
+    converted dataset nor empty."""
+    if output_dir.exists() and not output_dir.is_dir():
+        raise ValueError(f"--output-dir {output_dir} is a file, not a directory: choose another --output-dir.")
+    if output_dir.is_dir() and any(output_dir.iterdir()) and not (output_dir / JOB_MARKER).is_file():
+        raise ValueError(
+            f"--output-dir {output_dir} holds files that this job did not write (it has no {JOB_MARKER}): the job "
+            "neither writes into nor deletes such a directory. Choose a new or empty --output-dir; if it is the "
+            f"output of an earlier run of this job, mark it as such: `touch {output_dir / JOB_MARKER}`."
+        )
+    for manifold in manifolds:
+        dataset = dataset_root(data_dir, shape, manifold)
+        if dataset.exists() and not is_converted(dataset) and not (dataset.is_dir() and not any(dataset.iterdir())):
+            raise ValueError(
+                f"{dataset} (under --data-dir) exists but is not a converted LASA dataset (no meta/info.json): "
+                "delete it, or pass another --data-dir."
+            )
 
 
 def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Path) -> dict:
     """Convert, train and evaluate one manifold, each step unless its output exists; the manifold's results."""
     logs = output_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    dataset = data_dir / f"lasa_{shape.lower()}_{manifold}"
+    dataset = dataset_root(data_dir, shape, manifold)
     train_dir = output_dir / f"train_{manifold}"
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     timings = {}
-    if not dataset.exists():
+    if not is_converted(dataset):
         timings["convert_s"] = run_command(
             [
                 "lerobot-rfmp-convert-lasa",
@@ -119,17 +153,25 @@ def measure_rollouts(checkpoint: Path, shape: str, manifold: str) -> dict:
     return out
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--output-dir", type=Path, default=Path("outputs/main"))
     parser.add_argument("--data-dir", type=Path, default=Path("data"), help="where the converted datasets go")
-    parser.add_argument("--fresh", action="store_true", help="delete earlier outputs of this job first")
-    parser.add_argument("--shape", default="Sshape", help="the LASA shape (default: Sshape)")
+    parser.add_argument(
+        "--fresh", action="store_true", help=f"delete the output directory of an earlier run first (with {JOB_MARKER})"
+    )
+    parser.add_argument("--shape", default="Sshape", choices=AVAILABLE_SHAPES, help="the LASA shape (default: Sshape)")
     parser.add_argument("--manifolds", nargs="+", choices=MANIFOLDS, default=list(MANIFOLDS))
-    args = parser.parse_args()
-    if args.fresh:
-        shutil.rmtree(args.output_dir, ignore_errors=True)
+    args = parser.parse_args(argv)
+    # Every argument and path is checked before anything is deleted or written.
+    try:
+        check_paths(args.output_dir, args.data_dir, args.shape, args.manifolds)
+    except ValueError as error:
+        parser.error(str(error))
+    if args.fresh and args.output_dir.exists():
+        shutil.rmtree(args.output_dir)
     args.output_dir.mkdir(parents=True, exist_ok=True)
+    (args.output_dir / JOB_MARKER).touch()
     start = time.perf_counter()
     results = {m: train_and_evaluate(args.shape, m, args.output_dir, args.data_dir) for m in args.manifolds}
     results["main_job_wall_s"] = time.perf_counter() - start

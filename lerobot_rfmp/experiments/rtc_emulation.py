@@ -22,6 +22,7 @@ import numpy as np
 
 from ..lasa import ALL_MANIFOLDS, AVAILABLE_SHAPES, load_demonstrations
 from ..metrics import jerk_ratio, rollout_metrics
+from .commands import check_output_files
 from .rollout_rtc import rtc_queue_settings
 
 
@@ -149,7 +150,7 @@ def table_line(row: dict) -> str:
     )
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     from ..rollouts import load_policy
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -168,7 +169,8 @@ def main() -> None:
         "--override", action="append", default=[], help="a policy config field, KEY=JSON_VALUE (repeatable)"
     )
     parser.add_argument("--output", type=Path, required=True, help="the JSON file of the rows")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    check_output_files(parser, {"--output": args.output})
     cases = args.case or [(0, 1, 1), (1, 2, 2), (1, 2, 3), (2, 3, 3), (2, 3, 4), (3, 4, 4), (4, 5, 5)]
     overrides = {"sampling_temperature": args.temperature}
     for item in args.override:
