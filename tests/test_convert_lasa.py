@@ -1,5 +1,8 @@
 """Conversion of the LASA demonstrations to LeRobot datasets."""
 
+import os
+import signal
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -141,3 +144,32 @@ def test_state_only_dataset_with_an_environment_state_copy(tmp_path):
     assert "observation.image" not in dataset.features
     frame = dataset[10]
     np.testing.assert_array_equal(frame["observation.environment_state"].numpy(), frame["observation.state"].numpy())
+
+
+def test_a_conversion_terminated_by_sigterm_leaves_nothing_behind(tmp_path, monkeypatch):
+    calls = 0
+
+    def terminated_render(*args):
+        nonlocal calls
+        calls += 1
+        if calls == 250:  # after the first episode was saved, as `kill PID` would
+            os.kill(os.getpid(), signal.SIGTERM)
+        return render_observation_image(*args)
+
+    monkeypatch.setattr(convert_module, "render_observation_image", terminated_render)
+    with pytest.raises(SystemExit) as exit_info:
+        convert_lasa("Sshape", "sphere", tmp_path / "out")
+    assert exit_info.value.code == 128 + signal.SIGTERM
+    assert list(tmp_path.iterdir()) == []
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # restored
+
+
+def test_the_staging_directory_of_a_killed_conversion_is_removed_by_the_next_one(tmp_path):
+    finished = subprocess.Popen(["true"])  # its pid: a process that no longer runs, as after SIGKILL
+    finished.wait()
+    stale = tmp_path / f".out.staging-{finished.pid}-x1y2"
+    running = tmp_path / f".out.staging-{os.getpid()}-a3b4"  # a conversion still at work: kept
+    for staging in (stale, running):
+        (staging / "dataset" / "meta").mkdir(parents=True)
+    convert_lasa("Sshape", "euclidean", tmp_path / "out", images=False)
+    assert sorted(tmp_path.iterdir()) == [running, tmp_path / "out"]
