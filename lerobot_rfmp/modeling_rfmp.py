@@ -6,7 +6,6 @@ The policy class is thin (history, action queue, input checks, EMA); `RFMPModel`
 import contextvars
 import copy
 import json
-import sys
 from collections import deque
 from pathlib import Path
 
@@ -26,7 +25,7 @@ from .geometry.chunk_continuation import blend_toward, prefix_weights, smooth_ch
 from .geometry.manifolds import factor_codes, spec_of_codes
 from .processor_rfmp import check_finite_statistics
 from .training_samples import build_training_samples, sample_context_gap
-from .validation import config_errors_logged
+from .validation import config_errors_logged, lerobot_cli_integer
 from .vector_field import MLPVectorField
 from .vision import ImageEncoder, warn_of_emulated_bfloat16
 
@@ -184,7 +183,7 @@ class RFMPPolicy(PreTrainedPolicy):
         write nothing), and a run that ends in a push needs a well-formed `repo_id` and a Hub token."""
         from .hub.checks import check_push_settings  # the Hub code only when training
 
-        steps = _training_steps()
+        steps = lerobot_cli_integer(_TRAINING_PROGRAMS, "steps")
         if steps is not None and steps < 1:
             raise ValueError(
                 f"lerobot-train's `--steps` is {steps}: the RFMP policy would not be trained at all (LeRobot ends "
@@ -644,23 +643,6 @@ def _check_processor_statistics(config: RFMPConfig, directory: Path) -> None:
                         f"but the config's '{key}' has {tuple(feature.shape)}: the processors are not this "
                         "policy's. Use the files saved with the checkpoint."
                     )
-
-
-def _training_steps() -> int | None:
-    """`--steps` of the `lerobot-train` run in this process, as LeRobot's parser reads it (also from the
-    `--config_path` file); None elsewhere, or where it is not given."""
-    from lerobot.configs import parser
-
-    if Path(sys.argv[0]).stem not in _TRAINING_PROGRAMS:
-        return None
-    steps = parser.parse_arg("steps")
-    config_path = parser.parse_arg("config_path")
-    if steps is None and config_path is not None and Path(config_path).is_file():
-        steps = json.loads(Path(config_path).read_text()).get("steps")
-    try:
-        return None if steps is None else int(steps)
-    except ValueError:
-        return None  # LeRobot's parser names what it cannot parse
 
 
 class RFMPModel(nn.Module):

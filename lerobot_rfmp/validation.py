@@ -7,10 +7,13 @@ class ..." and drops their text.
 """
 
 import contextlib
+import json
 import logging
 import math
+import sys
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields
+from pathlib import Path
 
 import numpy as np
 
@@ -89,3 +92,26 @@ def config_errors_logged(owner: str) -> Iterator[None]:
     except (ValueError, TypeError) as error:
         logger.error("Invalid %s: %s", owner, error)
         raise
+
+
+def lerobot_cli_integer(programs: tuple[str, ...], name: str) -> int | None:
+    """The integer setting `name` (dotted, e.g. "eval.n_episodes") of the LeRobot command running in this process,
+    if it is one of `programs` (e.g. "lerobot-train", "lerobot_train"): read from the command line as LeRobot's
+    parser reads it (`lerobot.configs.parser.parse_arg`), else from its `--config_path` file. None in other
+    programs, or where the setting is not given or not an integer (LeRobot's parser names those).
+
+    For the checks of LeRobot's own settings that RFMP's configs cannot see but must refuse for their users."""
+    from lerobot.configs import parser
+
+    if Path(sys.argv[0]).stem not in programs:
+        return None
+    value = parser.parse_arg(name)
+    config_path = parser.parse_arg("config_path")
+    if value is None and config_path is not None and Path(config_path).is_file():
+        value = json.loads(Path(config_path).read_text())
+        for part in name.split("."):
+            value = value.get(part) if isinstance(value, dict) else None
+    try:
+        return None if value is None else int(value)
+    except (TypeError, ValueError):
+        return None

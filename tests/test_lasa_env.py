@@ -1,6 +1,7 @@
 """The LASA gymnasium environment and its LeRobot configuration."""
 
 import re
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -131,6 +132,14 @@ def test_huge_start_noise_on_the_sphere_gives_starts_on_the_sphere():
     for seed in range(5):
         observation, _ = env.reset(seed=seed)
         assert abs(np.linalg.norm(observation["agent_pos"]) - 1) < 1e-6
+
+
+def test_lerobot_eval_without_episodes_is_refused_naming_the_flag(monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/lerobot-eval", "--env.type=lasa", "--eval.n_episodes=0"])
+    with pytest.raises(ValueError, match="`--eval.n_episodes` is 0: LeRobot would evaluate no episode"):
+        LasaEnvConfig()
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/lerobot-eval", "--env.type=lasa", "--eval.n_episodes=1"])
+    LasaEnvConfig()
 
 
 def test_sphere_actions_are_projected():

@@ -585,3 +585,14 @@ def test_lerobot_train_steps_below_one_are_refused_before_training(steps, monkey
         policy.get_optim_params()
     monkeypatch.setattr(sys, "argv", ["/venv/bin/lerobot-train", "--policy.type=rfmp", "--steps=1"])
     policy.get_optim_params()
+
+
+def test_lerobot_train_steps_below_one_in_the_config_file_are_refused(monkeypatch, tmp_path):
+    config_file = tmp_path / "train.json"
+    config_file.write_text(json.dumps({"steps": 0, "policy": {"type": "rfmp"}}))
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/lerobot_train.py", f"--config_path={config_file}"])
+    with pytest.raises(ValueError, match="lerobot-train's `--steps` is 0"):
+        RFMPPolicy(make_config()).get_optim_params()
+    # Another program's arguments are not LeRobot's.
+    monkeypatch.setattr(sys, "argv", ["my_script.py", "--steps=0"])
+    RFMPPolicy(make_config()).get_optim_params()

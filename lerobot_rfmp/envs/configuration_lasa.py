@@ -16,7 +16,10 @@ from lerobot_rfmp.envs.lasa_env import (
 )
 from lerobot_rfmp.lasa import LasaDemonstrations, load_demonstrations
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
-from lerobot_rfmp.validation import config_errors_logged
+from lerobot_rfmp.validation import config_errors_logged, lerobot_cli_integer
+
+# LeRobot's evaluation command: `_checked_demonstrations` reads its `--eval.n_episodes`.
+_EVALUATING_PROGRAMS = ("lerobot-eval", "lerobot_eval")
 
 
 @EnvConfig.register_subclass("lasa")
@@ -82,6 +85,13 @@ class LasaEnvConfig(EnvConfig):
     def _checked_demonstrations(self) -> LasaDemonstrations:
         """The demonstrations of `task` on `manifold`, after checking every setting against them."""
         check_settings({name: getattr(self, name) for name in SETTING_INTERVALS})
+        episodes = lerobot_cli_integer(_EVALUATING_PROGRAMS, "eval.n_episodes")
+        if episodes is not None and episodes < 1:
+            raise ValueError(
+                f"`--eval.n_episodes` is {episodes}: LeRobot would evaluate no episode in the LASA environment (and "
+                "report it as `n_envs`, the batch of environments it makes from it). Pass --eval.n_episodes=N with "
+                "N >= 1."
+            )
         check_obs_type(self.manifold, self.obs_type)
         if self.start not in STARTS:
             raise ValueError(f"`start` must be one of {STARTS}. Got {self.start!r}.")
