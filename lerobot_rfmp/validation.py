@@ -7,10 +7,15 @@ class ..." and drops their text.
 """
 
 import contextlib
+import json
 import logging
 import math
+import sys
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
 
 logger = logging.getLogger(__name__)
 
@@ -63,6 +68,16 @@ def check_numeric_settings(settings: Mapping[str, object], intervals: Mapping[st
             raise ValueError(f"`{name}` must be {interval}. Got {value}.")
 
 
+def check_number_types(settings: Mapping[str, object], integers: tuple[str, ...] = ()) -> None:
+    """Raise TypeError unless every one of `settings` is a real number (not a bool), and those named in `integers`
+    integers: a wrong type is named where it is given, not where the number is used."""
+    for name, value in settings.items():
+        integer = name in integers
+        kinds = (int, np.integer) if integer else (int, float, np.integer, np.floating)
+        if isinstance(value, bool) or not isinstance(value, kinds):
+            raise TypeError(f"`{name}` must be {'an integer' if integer else 'a real number'}. Got {value!r}.")
+
+
 def dataclass_settings(config) -> dict[str, object]:
     """A dataclass config's fields by name, for `check_numeric_settings`."""
     return {field.name: getattr(config, field.name) for field in fields(config)}
@@ -70,10 +85,33 @@ def dataclass_settings(config) -> dict[str, object]:
 
 @contextlib.contextmanager
 def config_errors_logged(owner: str) -> Iterator[None]:
-    """Log the ValueError a config check raises, naming the `owner` (e.g. "RFMPConfig"), then let it propagate:
-    the log is what reaches the terminal through `lerobot-train`'s parser."""
+    """Log the ValueError or TypeError a config check raises, naming the `owner` (e.g. "RFMPConfig"), then let it
+    propagate: the log is what reaches the terminal through `lerobot-train`'s parser."""
     try:
         yield
-    except ValueError as error:
+    except (ValueError, TypeError) as error:
         logger.error("Invalid %s: %s", owner, error)
         raise
+
+
+def lerobot_cli_integer(programs: tuple[str, ...], name: str) -> int | None:
+    """The integer setting `name` (dotted, e.g. "eval.n_episodes") of the LeRobot command running in this process,
+    if it is one of `programs` (e.g. "lerobot-train", "lerobot_train"): read from the command line as LeRobot's
+    parser reads it (`lerobot.configs.parser.parse_arg`), else from its `--config_path` file. None in other
+    programs, or where the setting is not given or not an integer (LeRobot's parser names those).
+
+    For the checks of LeRobot's own settings that RFMP's configs cannot see but must refuse for their users."""
+    from lerobot.configs import parser
+
+    if Path(sys.argv[0]).stem not in programs:
+        return None
+    value = parser.parse_arg(name)
+    config_path = parser.parse_arg("config_path")
+    if value is None and config_path is not None and Path(config_path).is_file():
+        value = json.loads(Path(config_path).read_text())
+        for part in name.split("."):
+            value = value.get(part) if isinstance(value, dict) else None
+    try:
+        return None if value is None else int(value)
+    except (TypeError, ValueError):
+        return None

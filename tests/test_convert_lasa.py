@@ -1,5 +1,8 @@
 """Conversion of the LASA demonstrations to LeRobot datasets."""
 
+import os
+import signal
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -177,3 +180,32 @@ def test_lerobot_dataset_viz_saves_an_episode_of_a_converted_dataset(sshape_data
     dataset = LeRobotDataset("local/lasa_sshape_sphere", root=sshape_dataset("sphere"))
     saved = visualize_dataset(dataset, episode_index=1, mode="local", save=True, output_dir=tmp_path)
     assert saved == tmp_path / "local_lasa_sshape_sphere_episode_1.rrd" and saved.stat().st_size > 0
+
+
+def test_a_conversion_terminated_by_sigterm_leaves_nothing_behind(tmp_path, monkeypatch):
+    calls = 0
+
+    def terminated_render(*args):
+        nonlocal calls
+        calls += 1
+        if calls == 250:  # after the first episode was saved, as `kill PID` would
+            os.kill(os.getpid(), signal.SIGTERM)
+        return render_observation_image(*args)
+
+    monkeypatch.setattr(convert_module, "render_observation_image", terminated_render)
+    with pytest.raises(SystemExit) as exit_info:
+        convert_lasa("Sshape", "sphere", tmp_path / "out")
+    assert exit_info.value.code == 128 + signal.SIGTERM
+    assert list(tmp_path.iterdir()) == []
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # restored
+
+
+def test_the_staging_directory_of_a_killed_conversion_is_removed_by_the_next_one(tmp_path):
+    finished = subprocess.Popen(["true"])  # its pid: a process that no longer runs, as after SIGKILL
+    finished.wait()
+    stale = tmp_path / f".out.staging-{finished.pid}-x1y2"
+    running = tmp_path / f".out.staging-{os.getpid()}-a3b4"  # a conversion still at work: kept
+    for staging in (stale, running):
+        (staging / "dataset" / "meta").mkdir(parents=True)
+    convert_lasa("Sshape", "euclidean", tmp_path / "out", images=False)
+    assert sorted(tmp_path.iterdir()) == [running, tmp_path / "out"]
