@@ -510,6 +510,7 @@ class RFMPConfig(PreTrainedConfig):
                 raise ValueError(
                     f"`{key}` of dimension {feature.shape[0]} does not fit the manifold: {error}"
                 ) from error
+        self.resolve_training_recipe()  # the window's size below is the recipe's where the config leaves it unset
         action_dim = self.action_feature.shape[0]
         values = self.references_per_sample * self.samples_per_reference * self.horizon * action_dim
         if values > MAX_TRAINING_CHUNK_VALUES:
