@@ -369,12 +369,23 @@ class RFMPConfig(PreTrainedConfig):
                         ACTION,
                     )
                 self.manifold = next(iter(declared.values()), ("euclidean", None))[0]
+                # Kept for the error below: a manifold filled in here was never the user's.
+                self._manifold_origin = (
+                    "the default of a policy built without a dataset: build it with the dataset's metadata"
+                    if not declared
+                    else "the declaration of the dataset it was first built with"
+                )
             for key, (spec, dim) in declared.items():
                 if not _same_manifold(self.manifold, dim, spec, dim):
+                    origin = getattr(
+                        self,
+                        "_manifold_origin",
+                        "`--policy.manifold`, or the one a loaded checkpoint was trained on: leave `--policy.manifold` "
+                        "out to take the dataset's",
+                    )
                     raise ValueError(
-                        f"The policy's manifold '{self.manifold}' (`--policy.manifold`, or the one a loaded "
-                        f"checkpoint was trained on) differs from the manifold '{spec}' that the dataset declares for "
-                        f"'{key}'. Leave `--policy.manifold` out to take the dataset's."
+                        f"The policy's manifold '{self.manifold}' ({origin}) differs from the manifold '{spec}' that "
+                        f"the dataset declares for '{key}'."
                     )
             if self.start_from_state is None and dataset_meta is not None:
                 # A policy that sees only images is meant to run from pixels, without the state.

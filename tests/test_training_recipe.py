@@ -164,3 +164,15 @@ def test_lerobot_train_on_a_two_camera_recording_takes_the_visuomotor_recipe(rob
     frame = {f"observation.images.camera_{index}": torch.rand(1, 3, 96, 96) for index in range(2)}
     frame[OBS_STATE] = torch.zeros(1, 6)
     assert policy.select_action(frame).shape == (1, 6)
+
+
+def test_a_manifold_filled_in_without_a_dataset_is_named_as_such(sshape_dataset):
+    meta = LeRobotDatasetMetadata("local/lasa_sshape_sphere", root=sshape_dataset("sphere", images=False))
+    config = RFMPConfig(
+        device="cpu",
+        input_features={OBS_STATE: PolicyFeature(FeatureType.STATE, (3,))},
+        output_features={ACTION: PolicyFeature(FeatureType.ACTION, (3,))},
+    )
+    RFMPPolicy(config)  # no dataset: Euclidean
+    with pytest.raises(ValueError, match="'euclidean' \\(the default of a policy built without a dataset"):
+        config.resolve_manifold(meta)
