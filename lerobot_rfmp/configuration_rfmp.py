@@ -400,15 +400,17 @@ class RFMPConfig(PreTrainedConfig):
         `input_features` where they are set, else from the dataset `lerobot-train`'s command line names, else as a
         state-based policy. A config that sets every window field keeps them ("custom"). Logs the choice."""
         unset = [name for name in (*WINDOW_FIELDS, *IMAGE_FIELDS) if getattr(self, name) is None]
-        if self.input_features:
-            image_shapes = {key: tuple(feature.shape) for key, feature in self.image_features.items()}
-        else:
-            image_shapes = command_line_image_shapes() or {}
         if self.training_recipe is None and not any(name in unset for name in WINDOW_FIELDS):
             # The window is the config's own: frames keep their size unless it says otherwise.
             self.training_recipe = "custom"
         if self.training_recipe == "custom":
             unset = [name for name in unset if name == "image_encoder_stages"]
+        if self.training_recipe is not None and not unset:
+            return
+        if self.input_features:
+            image_shapes = {key: tuple(feature.shape) for key, feature in self.image_features.items()}
+        else:
+            image_shapes = command_line_image_shapes() or {}
         recipe = choose_recipe(image_shapes, self.context_window)
         filled = {name: recipe.values[name] for name in unset if name in recipe.values}
         if not filled and self.training_recipe is not None:
