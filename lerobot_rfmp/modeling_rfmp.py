@@ -23,7 +23,7 @@ from .flow_matching import flow_matching_loss
 from .geometry.action_space import ActionSpace
 from .geometry.chunk_continuation import blend_toward, prefix_weights, smooth_chunk
 from .geometry.manifolds import factor_codes, spec_of_codes
-from .processor_rfmp import check_finite_statistics
+from .processor_rfmp import NORMALIZATION_STATISTICS, check_finite_statistics
 from .training_samples import build_training_samples, sample_context_gap
 from .validation import config_errors_logged, lerobot_cli_integer
 from .vector_field import MLPVectorField
@@ -59,6 +59,8 @@ RTC_PLAN_POINTS = 2
 _LOADING_CHECKPOINT = contextvars.ContextVar("rfmp_loading_checkpoint", default=False)
 # The buffer of the manifold the weights were trained on (`factor_codes`); checkpoints written before it had none.
 MANIFOLD_BUFFER = "action_manifold"
+# The statistics that LeRobot's normalization modes scale by, one value per dimension of a feature ("count" is not).
+SCALING_STATISTICS = {name for names in NORMALIZATION_STATISTICS.values() for name in names}
 # LeRobot's training commands: `check_before_training` reads their `--steps` (a TrainPipelineConfig field).
 _TRAINING_PROGRAMS = ("lerobot-train", "lerobot_train")
 
@@ -610,6 +612,8 @@ def _read_config(directory: Path, **kwargs) -> PreTrainedConfig:
 def _check_features_as_trained(config: RFMPConfig, directory: Path) -> None:
     """Raise ValueError when `config` (made from an environment or a dataset, as `lerobot-eval` and `make_policy`
     do) gives a feature another shape than the checkpoint's `config.json`."""
+    if not (directory / "config.json").is_file():
+        return  # LeRobot's loading names what is missing
     saved = json.loads((directory / "config.json").read_text())
     features = {**config.input_features, **config.output_features}
     for key, feature in {**saved.get("input_features", {}), **saved.get("output_features", {})}.items():
@@ -637,7 +641,8 @@ def _check_processor_statistics(config: RFMPConfig, directory: Path) -> None:
         check_finite_statistics(stats, str(path))
         for key, feature in (("observation.state", config.robot_state_feature), (ACTION, config.action_feature)):
             for statistic, value in stats.get(key, {}).items():
-                if feature is not None and value.ndim == 1 and tuple(value.shape) != tuple(feature.shape):
+                scales = statistic in SCALING_STATISTICS
+                if feature is not None and scales and tuple(value.shape) != tuple(feature.shape):
                     raise ValueError(
                         f"The normalization statistic '{key}.{statistic}' in {path} has shape {tuple(value.shape)}, "
                         f"but the config's '{key}' has {tuple(feature.shape)}: the processors are not this "

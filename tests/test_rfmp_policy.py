@@ -425,7 +425,13 @@ def saved_checkpoint(directory, manifold="euclidean", **kwargs):
     config = make_config(manifold, **kwargs)
     dim = DIMS[manifold]
     stats = {
-        key: {"min": -torch.ones(dim), "max": torch.ones(dim), "mean": torch.zeros(dim), "std": torch.ones(dim)}
+        key: {
+            "min": -torch.ones(dim),
+            "max": torch.ones(dim),
+            "mean": torch.zeros(dim),
+            "std": torch.ones(dim),
+            "count": torch.tensor([200]),
+        }
         for key in ("observation.state", "action")
     }
     policy = RFMPPolicy(config)
