@@ -1,5 +1,6 @@
-"""Bad input through the command lines a user types: each refused with a message that names the setting and the
-value, before any work is done. (The Python-level checks are next to the code they guard, in the other modules.)"""
+"""Bad input through the command lines a user types (LeRobot's commands in subprocesses, the project's scripts
+in-process): each refused with a message that names the setting, path or value, before any work is done and before
+anything is deleted. (The Python-level checks are next to the code they guard, in the other modules.)"""
 
 from pathlib import Path
 
