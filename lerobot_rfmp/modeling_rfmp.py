@@ -23,7 +23,7 @@ from .flow_matching import flow_matching_loss
 from .geometry.action_space import ActionSpace
 from .geometry.chunk_continuation import blend_toward, prefix_weights, smooth_chunk
 from .geometry.manifolds import factor_codes, spec_of_codes
-from .processor_rfmp import NORMALIZATION_STATISTICS, check_finite_statistics
+from .processor_rfmp import NORMALIZATION_STATISTICS, check_dataset_statistics, check_finite_statistics
 from .training_samples import build_training_samples, sample_context_gap
 from .validation import config_errors_logged, lerobot_cli_integer
 from .vector_field import MLPVectorField
@@ -81,7 +81,8 @@ class RFMPPolicy(PreTrainedPolicy):
         """
         Args:
             config: Policy configuration class instance.
-            dataset_stats: Unused: normalization is done by the processors. Accepted for LeRobot's factory.
+            dataset_stats: The dataset's normalization statistics (LeRobot's factory passes them), checked to be
+                finite for the config's features; the processors normalize with them.
             dataset_meta: The dataset's metadata (LeRobot's `make_policy` passes it): the manifold comes from its
                 declaration where the config has none, and must agree with it otherwise
                 (`RFMPConfig.resolve_manifold`).
@@ -91,6 +92,8 @@ class RFMPPolicy(PreTrainedPolicy):
         config.resolve_manifold(dataset_meta)
         super().__init__(config)
         config.validate_features()
+        if dataset_stats is not None:
+            check_dataset_statistics(config, dataset_stats)
         self.config = config
         self.model = RFMPModel(config)
         # The averaged weights are saved with the checkpoint and used for every prediction.

@@ -96,6 +96,13 @@ def check_finite_statistics(stats: dict[str, dict[str, Any]], source: str) -> No
                 )
 
 
+def check_dataset_statistics(config: RFMPConfig, stats: dict[str, dict[str, Any]]) -> None:
+    """`check_finite_statistics` on the dataset statistics of the config's features (the others are not used)."""
+    features = {**config.input_features, **config.output_features}
+    used = {key: value for key, value in stats.items() if key in features}
+    check_finite_statistics(used, "the dataset's statistics (meta/stats.json)")
+
+
 def check_state_normalized_as_action(config: RFMPConfig, stats: dict[str, dict[str, Any]]) -> None:
     """`start_from_state` takes the normalized state for a normalized action: both must be normalized alike, the
     same mode and statistics within `START_STATE_TOLERANCE` of the action's scale. Raises ValueError otherwise."""
@@ -142,9 +149,7 @@ def make_rfmp_pre_post_processors(
     """
     config.resolve_manifold(dataset_meta)
     if dataset_stats is not None:
-        features = {**config.input_features, **config.output_features}
-        used = {key: value for key, value in dataset_stats.items() if key in features}
-        check_finite_statistics(used, "the dataset's statistics (meta/stats.json)")
+        check_dataset_statistics(config, dataset_stats)
     if config.start_from_state and dataset_stats is not None:
         check_state_normalized_as_action(config, dataset_stats)
     if not config.normalizes_per_factor:

@@ -480,7 +480,7 @@ def test_a_chunk_that_is_not_finite_is_an_error_never_an_action(manifold):
     assert not policy._action_queue and policy._last_chunk is None
 
 
-def test_non_finite_dataset_statistics_are_refused_when_the_processors_are_made():
+def test_non_finite_dataset_statistics_are_refused_when_the_policy_or_its_processors_are_made():
     config = make_config()
     stats = {
         key: {"min": torch.tensor([-1.0, -2.0]), "max": torch.tensor([1.0, 2.0])}
@@ -489,6 +489,8 @@ def test_non_finite_dataset_statistics_are_refused_when_the_processors_are_made(
     stats["action"]["max"] = torch.tensor([1.0, float("inf")])
     with pytest.raises(ValueError, match=r"'action' 'max' of the dataset's statistics \(meta/stats.json\) holds NaN"):
         make_rfmp_pre_post_processors(config, stats)
+    with pytest.raises(ValueError, match=r"'action' 'max' of the dataset's statistics \(meta/stats.json\) holds NaN"):
+        RFMPPolicy(config, dataset_stats=stats)  # as LeRobot's factory builds it, also to fine-tune a checkpoint
 
 
 def test_loading_refuses_weights_with_nan_and_missing_or_unexpected_tensors(tmp_path):
