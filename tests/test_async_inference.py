@@ -1,13 +1,8 @@
 """LeRobot's asynchronous inference with RFMP: the control steps the policy server hands the policy, and LeRobot's
 unchanged robot client driving the simulated LASA robot through `lerobot-rfmp-policy-server`."""
 
-import os
-import re
 import signal
-import socket
 import subprocess
-import time
-from pathlib import Path
 
 import pytest
 import torch
@@ -15,6 +10,15 @@ from commands import BIN, ENV
 from lerobot.utils.constants import OBS_STATE
 from test_rfmp_policy import make_config, random_states
 
+from lerobot_rfmp.experiments.async_inference import (
+    CHUNK_LINE,
+    ClientSettings,
+    client_arguments,
+    free_port,
+    policy_server,
+    wait_for,
+)
+from lerobot_rfmp.experiments.rollout_rtc import RolloutSettings
 from lerobot_rfmp.modeling_rfmp import FRAME_INDEX, RFMPPolicy
 
 STEPS_PER_CHUNK = 4  # the server's cadence in these tests: one chunk every 4 control steps
@@ -97,28 +101,14 @@ def test_the_same_control_step_observed_again_replaces_the_kept_observation():
     assert list(policy._frames) == [7, 9] and len(policy._history) == 2
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
-def wait_for(log: Path, pattern: str, process: subprocess.Popen, timeout: float) -> re.Match:
-    """The first match of `pattern` in the growing `log` of `process`; fails if the process ends or `timeout`
-    seconds pass first."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        match = re.search(pattern, log.read_text())
-        if match:
-            return match
-        assert process.poll() is None, f"{process.args[0]} exited with {process.returncode}:\n{log.read_text()}"
-        time.sleep(0.5)
-    raise AssertionError(f"No {pattern!r} in {timeout} s:\n{log.read_text()[-5000:]}")
-
-
-def start(command: list, log: Path, cwd: Path) -> subprocess.Popen:
-    with log.open("w") as out:
-        return subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, cwd=cwd, env=ENV)
+def stop(process: subprocess.Popen) -> None:
+    """Interrupt LeRobot's robot client (it runs until then) and wait for it to stop."""
+    process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
 
 
 @pytest.mark.slow
@@ -126,46 +116,28 @@ def test_lerobots_robot_client_drives_the_lasa_robot_with_rfmp_from_the_plugins_
     rfmp_checkpoint, tmp_path
 ):
     """LeRobot's unchanged `robot_client` and `lerobot-rfmp-policy-server` in two processes on 127.0.0.1: the
-    server loads RFMP, predicts chunks for the client's observations, and the client executes them (it stamps each
-    observation with the step of the last action it executed)."""
-    port = free_port()
-    server_log, client_log = tmp_path / "server.log", tmp_path / "client.log"
-    server = start(
-        [BIN / "lerobot-rfmp-policy-server", "--host=127.0.0.1", f"--port={port}", "--fps=43"], server_log, tmp_path
-    )
-    client = None
-    try:
-        wait_for(server_log, "PolicyServer started", server, timeout=120)
-        client_command = [
-            BIN / "python",
-            "-m",
-            "lerobot.async_inference.robot_client",
-            f"--server_address=127.0.0.1:{port}",
-            "--robot.type=lasa_sim",
-            "--robot.manifold=sphere",
-            f"--robot.calibration_dir={tmp_path / 'calibration'}",
-            "--policy_type=rfmp",
-            f"--pretrained_name_or_path={rfmp_checkpoint('sphere')}",
-            "--actions_per_chunk=16",
-            "--fps=43",
-        ]
-        client = start(client_command, client_log, tmp_path)
-        # Observation 20 is the one after the client executed action 20.
-        wait_for(server_log, r"Action chunk #([2-9]\d|\d{3,}) generated", server, timeout=120)
-        assert client.poll() is None, client_log.read_text()
-    finally:
-        for process in (client, server):
-            if process is not None and process.poll() is None:
-                process.send_signal(signal.SIGINT if process is client else signal.SIGTERM)
-                try:
-                    process.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    os.kill(process.pid, signal.SIGKILL)
-                    process.wait()
+    server loads RFMP and predicts chunks for the client's observations, and the client executes them (it stamps
+    each observation with the step of the last action it executed)."""
+    settings = RolloutSettings(rfmp_checkpoint("sphere"), manifold="sphere")
+    port, client_log = free_port(), tmp_path / "client.log"
+    arguments = client_arguments(settings, ClientSettings(), 0, port, tmp_path / "calibration")
+    with policy_server(tmp_path / "server.log", port, settings.fps, 1 / 30, tmp_path) as server_log:
+        with client_log.open("w") as out:
+            client = subprocess.Popen(
+                [BIN / "python", "-m", "lerobot.async_inference.robot_client", *arguments],
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                cwd=tmp_path,
+                env=ENV,
+            )
+        try:
+            # The observation of step 20 and later: the client executed 20 actions.
+            wait_for(server_log, r"Action chunk #([2-9]\d|\d{3,}) generated", client, timeout=180)
+        finally:
+            stop(client)
     log = server_log.read_text()
-    assert "Policy type: rfmp" in log
-    steps = [int(step) for step in re.findall(r"Action chunk #(\d+) generated", log)]
+    assert "Policy type: rfmp" in log and "action shape: torch.Size([1, 16, 3])" in log
+    steps = [int(step) for step in CHUNK_LINE.findall(log)]
     assert steps == sorted(steps) and len(steps) >= 3, steps
-    assert re.search(r"action shape: torch.Size\(\[1, 16, 3\]\)", log)
     assert "Error" not in log, log
     assert "Control loop thread starting" in client_log.read_text()

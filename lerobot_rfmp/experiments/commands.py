@@ -12,15 +12,19 @@ PROGRESS = re.compile(rb"(\d+)/(\d+) \[[\d:]+<([\d:?]+)")
 PROGRESS_EVERY_S = 30.0
 
 
-def run_command(command: list[str], log: Path) -> float:
-    """Run a CLI command with its output in `log`; return its wall time. Every `PROGRESS_EVERY_S` seconds, print
-    the progress of the command's progress bar (steps done, estimated time left). Exits with the log's tail on
-    failure."""
+def run_command(command: list[str], log: Path, cwd: Path | None = None) -> float:
+    """Run a CLI command (in `cwd`, by default this process's working directory) with its output in `log`; return
+    its wall time. Every `PROGRESS_EVERY_S` seconds, print the progress of the command's progress bar (steps done,
+    estimated time left). Exits with the log's tail on failure."""
     print(f"$ {' '.join(command)}\n  (log: {log})", flush=True)
     start = last_report = time.perf_counter()
     with log.open("wb") as out:
         process = subprocess.Popen(
-            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=os.environ | {"PYTHONUNBUFFERED": "1"}
+            command,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            cwd=cwd,
+            env=os.environ | {"PYTHONUNBUFFERED": "1"},
         )
         for chunk in iter(lambda: process.stdout.read1(65536), b""):
             out.write(chunk)

@@ -112,6 +112,10 @@ class RolloutSettings:
         """The checkpoint's chunk length."""
         return json.loads((Path(self.checkpoint) / "config.json").read_text())["horizon"]
 
+    def robot(self, seed: int) -> LasaRobotConfig:
+        """The config of `lasa_sim` that starts from the start of `seed`."""
+        return LasaRobotConfig(shape=self.shape, manifold=self.manifold, start=self.start, seed=seed)
+
     @property
     def fps(self) -> int:
         return load_demonstrations(self.shape, self.manifold).fps
@@ -127,12 +131,7 @@ def rollout_arguments(
     fps = settings.fps
     arguments = [
         "--strategy.type=episodic",
-        "--robot.type=lasa_sim",
-        f"--robot.shape={settings.shape}",
-        f"--robot.manifold={settings.manifold}",
-        f"--robot.start={settings.start}",
-        f"--robot.seed={seed}",
-        f"--robot.calibration_dir={calibration_dir}",
+        *robot_arguments(settings, seed, calibration_dir),
         f"--policy.path={checkpoint}",
         f"--fps={fps}",
         "--play_sounds=false",
@@ -161,6 +160,18 @@ def rollout_arguments(
     return arguments + settings.extra_args
 
 
+def robot_arguments(settings: RolloutSettings, seed: int, calibration_dir: Path) -> list[str]:
+    """The `--robot.*` arguments of `lasa_sim` on the settings' shape and manifold, from the start of `seed`."""
+    return [
+        "--robot.type=lasa_sim",
+        f"--robot.shape={settings.shape}",
+        f"--robot.manifold={settings.manifold}",
+        f"--robot.start={settings.start}",
+        f"--robot.seed={seed}",
+        f"--robot.calibration_dir={calibration_dir}",
+    ]
+
+
 def recorded_episodes(root: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     """The (states (N, D), actions (N, D)) of every episode of the LeRobotDataset at `root`, in frame order."""
     data = LeRobotDataset("local/rollout_lasa", root=root).hf_dataset.with_format("numpy")
@@ -170,30 +181,29 @@ def recorded_episodes(root: Path) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def episode_results(settings: RolloutSettings, seed: int, root: Path) -> list[dict]:
-    """Per recorded episode: "success", "frames", the `rollout_metrics` against the demonstrations and the jerk
-    ratio from the frame `horizon` on, "jerk_ratio_after_first_chunk": without the start, where the robot holds
-    while the first chunk is computed and the RTC engine then drops as many of its rows as that took (a jump that
-    depends on the first latency, not on the policy). The path is the recorded states and the position the last
-    action moves to (projected as the robot does)."""
-    robot = LasaRobotConfig(shape=settings.shape, manifold=settings.manifold, start=settings.start, seed=seed)
-    env = lasa_environment(robot)
+    """`measure_episode` of every episode recorded at `root` from the start of `seed`."""
+    return [measure_episode(settings, seed, states, actions) for states, actions in recorded_episodes(root)]
+
+
+def measure_episode(settings: RolloutSettings, seed: int, states: np.ndarray, actions: np.ndarray) -> dict:
+    """One episode from the start of `seed`, its observed states (N, D) and the actions sent (N, D): "success",
+    "frames", the `rollout_metrics` against the demonstrations and the jerk ratio from the frame `horizon` on,
+    "jerk_ratio_after_first_chunk": without the start, where the robot holds while the first chunk is computed and
+    the RTC engine then drops as many of its rows as that took (a jump that depends on the first latency, not on the
+    policy). The path is the states and the position the last action moves to (projected as the robot does)."""
+    env = lasa_environment(settings.robot(seed))
     _, info = env.reset(seed=seed)
     demos = env.demos
-    results = []
-    for states, actions in recorded_episodes(root):
-        final = project_action(actions[-1], settings.manifold, demos.dim)
-        path = np.concatenate([states, final[None]]).astype(np.float64)
-        metrics = rollout_metrics(path, actions, demos.positions, info["demo_index"], settings.manifold, 1 / demos.fps)
-        later = jerk_ratio(path[settings.horizon :], demos.positions, settings.manifold, 1 / demos.fps)
-        results.append(
-            {
-                "success": env.reached_goal(final),
-                "frames": len(states),
-                **metrics,
-                "jerk_ratio_after_first_chunk": later,
-            }
-        )
-    return results
+    final = project_action(actions[-1], settings.manifold, demos.dim)
+    path = np.concatenate([states, final[None]]).astype(np.float64)
+    metrics = rollout_metrics(path, actions, demos.positions, info["demo_index"], settings.manifold, 1 / demos.fps)
+    later = jerk_ratio(path[settings.horizon :], demos.positions, settings.manifold, 1 / demos.fps)
+    return {
+        "success": env.reached_goal(final),
+        "frames": len(states),
+        **metrics,
+        "jerk_ratio_after_first_chunk": later,
+    }
 
 
 def chunk_log(log: Path) -> dict:
@@ -289,18 +299,25 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def rollout_parser(description: str) -> argparse.ArgumentParser:
+    """The arguments of every measurement of rollouts on `lasa_sim`: the checkpoint, the output directory, the
+    robot's shape, manifold and kind of start, the seeds (one start each) and the episode length."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--checkpoint", type=Path, required=True, help="an RFMP checkpoint (.../pretrained_model)")
     parser.add_argument("--output-dir", type=Path, required=True, help="datasets, logs, runs/*.json, results.json")
     parser.add_argument("--shape", default="Sshape", choices=AVAILABLE_SHAPES)
     parser.add_argument("--manifold", default="euclidean", choices=ALL_MANIFOLDS)
     parser.add_argument("--start", default="demo", choices=STARTS)
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(7)), help="one run per seed and setting")
+    parser.add_argument("--episode-length", type=int, default=DEFAULT_EPISODE_LENGTH, help="control steps")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = rollout_parser(__doc__.split("\n\n")[0])
     parser.add_argument("--inference-steps", type=int, nargs="+", default=[0, 1, 2, 3])
     parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
     parser.add_argument("--episodes", type=int, default=1, help="episodes per run")
-    parser.add_argument("--episode-length", type=int, default=DEFAULT_EPISODE_LENGTH, help="control steps")
     parser.add_argument("--queue-threshold", type=int, help="default: half the checkpoint's horizon")
     parser.add_argument("--execution-horizon", type=int, help="default: the checkpoint's horizon")
     parser.add_argument("--extra", nargs=argparse.REMAINDER, default=[], help="more lerobot-rollout arguments")
