@@ -43,6 +43,8 @@ class RFMPPolicyServer(PolicyServer):
     (`FRAME_INDEX`): LeRobot's server hands the policy only the observation's state, images and task."""
 
     def _predict_action_chunk(self, observation_t: TimedObservation) -> list[TimedAction]:
+        # Read by `_get_action_chunk`, which LeRobot's method calls; one chunk at a time, as the policy's state
+        # requires anyway (the client asks for the next chunk once it has the last one).
         self._observation_step = observation_t.get_timestep()
         return super()._predict_action_chunk(observation_t)
 
