@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.policies.utils import log_model_loading_keys
 from lerobot.utils.constants import ACTION, OBS_STATE
 from safetensors import SafetensorError
 from safetensors.torch import load_file
@@ -134,6 +135,8 @@ class RFMPPolicy(PreTrainedPolicy):
 
     @classmethod
     def _load_as_safetensor(cls, model: "RFMPPolicy", model_file: str, map_location: str, strict: bool):
+        """Load the weights of `model_file` into `model` after the checks of `from_pretrained`; LeRobot moves the
+        policy to its device afterwards."""
         try:
             tensors = load_file(model_file)
         except (SafetensorError, OSError) as error:
@@ -144,7 +147,9 @@ class RFMPPolicy(PreTrainedPolicy):
         expected = model.state_dict()
         missing = [key for key in expected if key not in tensors and key != MANIFOLD_BUFFER]
         unexpected = [key for key in tensors if key not in expected]
-        if strict and (missing or unexpected):
+        if not strict:
+            log_model_loading_keys(missing, unexpected)  # LeRobot's warnings, as without strict loading
+        elif missing or unexpected:
             raise ValueError(
                 f"{model_file} does not hold the tensors of the RFMP policy its config.json describes: missing "
                 f"{_some(missing)}, unexpected {_some(unexpected)}. A policy would act on random weights where "
@@ -172,7 +177,7 @@ class RFMPPolicy(PreTrainedPolicy):
             raise ValueError(
                 f"The weights of {model_file} were trained on the manifold '{spec_of_codes(trained_on)}', but the "
                 f"config says '{config.manifold}': the policy would sample its actions on the wrong manifold. Put "
-                f"the manifold the checkpoint was trained on back into its config.json (or --policy.manifold)."
+                "the manifold the checkpoint was trained on back into its config.json (or --policy.manifold)."
             )
         model.load_state_dict(tensors, strict=False)
         _check_processor_statistics(config, Path(model_file).parent)
