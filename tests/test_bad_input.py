@@ -46,6 +46,24 @@ def test_lerobot_eval_shows_why_an_environment_setting_is_refused(tmp_path):
     assert "Invalid LasaEnvConfig: `start_noise` must be a finite number. Got nan." in output
 
 
+@pytest.mark.slow
+def test_lerobot_eval_of_a_checkpoint_on_another_manifold_says_so(rfmp_checkpoint, tmp_path):
+    # LeRobot's factory gives the policy the environment's 3-D action, the checkpoint's config keeps its 2-D state.
+    output = run(
+        BIN / "lerobot-eval",
+        f"--policy.path={rfmp_checkpoint('euclidean')}",
+        "--env.type=lasa",
+        "--env.manifold=sphere",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        "--policy.device=cpu",
+        f"--output_dir={tmp_path / 'eval'}",
+        fails=True,
+    )
+    assert "was trained with 'action' of shape (2,) on the manifold 'euclidean'" in output
+    assert "gives (3,)" in output and "`start_from_state` takes the observed state" not in output
+
+
 # The scripts, in-process: every argument and path checked before anything is deleted, written or computed.
 
 
