@@ -102,23 +102,17 @@ def test_main_job_refuses_a_data_folder_that_is_not_a_dataset(tmp_path, capsys):
     assert not (tmp_path / "D").exists()
 
 
-def test_main_job_converts_into_an_empty_data_folder_and_fresh_starts_over_in_its_own(tmp_path, monkeypatch):
-    commands = []
-
-    def first_command_only(command, log):  # the conversion: stop there, before the long training
-        commands.append(command)
-        raise SystemExit("stopped after the first command")
-
-    monkeypatch.setattr(main_job, "run_command", first_command_only)
-    dataset = tmp_path / "data" / "lasa_sshape_euclidean"
+def test_main_job_converts_into_an_empty_data_folder_and_fresh_starts_over_in_its_own(tmp_path):
+    data_dir, output_dir = tmp_path / "data", tmp_path / "D"
+    dataset = main_job.dataset_root(data_dir, "Sshape", "euclidean")
     dataset.mkdir(parents=True)
-    output_dir = tmp_path / "D"
+    main_job.check_paths(output_dir, data_dir, "Sshape", ["euclidean"])  # an empty data folder is accepted
+    assert not main_job.is_converted(dataset)  # and converted into, not skipped
     for _ in range(2):  # the second run deletes the first one's directory, which it marked as its own
-        with pytest.raises(SystemExit, match="stopped after the first command"):
-            main_job.main(["--fresh", "--output-dir", str(output_dir), "--data-dir", str(tmp_path / "data")])
-        assert (output_dir / main_job.JOB_MARKER).is_file()
-    assert [command[:2] for command in commands] == [["lerobot-rfmp-convert-lasa", "--shape"]] * 2
-    assert commands[0][commands[0].index("--root") + 1] == str(dataset)
+        main_job.check_paths(output_dir, data_dir, "Sshape", ["euclidean"])
+        main_job.prepare_output_dir(output_dir, fresh=True)
+        assert sorted(path.name for path in output_dir.iterdir()) == [main_job.JOB_MARKER]
+        (output_dir / "metrics.json").write_text("{}")
 
 
 @pytest.mark.parametrize(

@@ -57,6 +57,15 @@ def check_paths(output_dir: Path, data_dir: Path, shape: str, manifolds: list[st
             )
 
 
+def prepare_output_dir(output_dir: Path, fresh: bool) -> None:
+    """Create `output_dir` marked as this job's (`JOB_MARKER`); with `fresh`, delete it first. Only after
+    `check_paths`, which refuses a directory the job did not create."""
+    if fresh and output_dir.exists():
+        shutil.rmtree(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    (output_dir / JOB_MARKER).touch()
+
+
 def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Path) -> dict:
     """Convert, train and evaluate one manifold, each step unless its output exists; the manifold's results."""
     logs = output_dir / "logs"
@@ -168,10 +177,7 @@ def main(argv: list[str] | None = None) -> None:
         check_paths(args.output_dir, args.data_dir, args.shape, args.manifolds)
     except ValueError as error:
         parser.error(str(error))
-    if args.fresh and args.output_dir.exists():
-        shutil.rmtree(args.output_dir)
-    args.output_dir.mkdir(parents=True, exist_ok=True)
-    (args.output_dir / JOB_MARKER).touch()
+    prepare_output_dir(args.output_dir, args.fresh)
     start = time.perf_counter()
     results = {m: train_and_evaluate(args.shape, m, args.output_dir, args.data_dir) for m in args.manifolds}
     results["main_job_wall_s"] = time.perf_counter() - start
