@@ -22,8 +22,8 @@ LOG_TIMES = re.compile(r"updt_s:([0-9.]+) data_s:([0-9.]+)")
 # weights with GroupNorm (its pretrained BatchNorm statistics are not available).
 POLICY_FLAGS = {
     "rfmp": ["--policy.type=rfmp"],
-    # LeRobot's mixed precision: the image encoder in bfloat16, worth it only where the CPU computes bfloat16.
-    "rfmp-bf16": ["--policy.type=rfmp", "--policy.use_amp=true"],
+    # The encoder's trunk in float32 whatever the CPU: what a CPU without bfloat16 arithmetic pays.
+    "rfmp-float32": ["--policy.type=rfmp", "--policy.image_encoder_dtype=float32"],
     "diffusion": [
         "--policy.type=diffusion",
         "--policy.pretrained_backbone_weights=null",
@@ -92,13 +92,16 @@ def measure_update_cost(
     return UpdateCost(policy, steps, batch_size, [u for u, _ in times[1:]], [d for _, d in times[1:]], wall)
 
 
-def write_report(results: list[UpdateCost], dataset: dict, output: Path) -> dict:
-    """The results as JSON beside the machine and the dataset; returns what was written."""
+def write_report(results: list[tuple[int, UpdateCost]], datasets: list[dict], output: Path) -> dict:
+    """The results, each with its cameras' resolution, as JSON beside the machine and the datasets; returns what was
+    written."""
     report = {
         "date": time.strftime("%Y-%m-%d"),
         "machine": machine(),
-        "dataset": dataset,
-        "results": [asdict(result) | {"median_update_s": result.median_update_s} for result in results],
+        "datasets": datasets,
+        "results": [
+            asdict(result) | {"size": size, "median_update_s": result.median_update_s} for size, result in results
+        ],
     }
     output.write_text(json.dumps(report, indent=2))
     return report
@@ -106,7 +109,8 @@ def write_report(results: list[UpdateCost], dataset: dict, output: Path) -> dict
 
 def markdown_page(report: dict, command: str) -> str:
     """A docs page of the measured update costs, with the command and the date that measured them."""
-    data, machine_info = report["dataset"], report["machine"]
+    data, machine_info = report["datasets"][0], report["machine"]
+    sizes = " and ".join(f"{dataset['height']}x{dataset['width']}" for dataset in report["datasets"])
     lines = [
         "# One training update on a user's robot",
         "",
@@ -116,19 +120,20 @@ def markdown_page(report: dict, command: str) -> str:
         ),
         "",
         (
-            f"The dataset: {data['cameras']} RGB cameras at {data['height']}x{data['width']}, {data['joints']} joints, "
-            f"{data['episodes']} episodes of {data['frames']} frames at {data['fps']} fps, written with LeRobot's API "
-            f"({'videos' if data['videos'] else 'PNG images'}). Each policy at its defaults, `lerobot-train`'s `updt_s` "
-            "(the median over its log lines after the first) and `data_s`:"
+            f"The datasets: {data['cameras']} RGB cameras at {sizes}, {data['joints']} joints, {data['episodes']} "
+            f"episodes of {data['frames']} frames at {data['fps']} fps, written with LeRobot's API "
+            f"({'videos' if data['videos'] else 'PNG images'}). Each policy at its defaults (`rfmp-float32`: RFMP with "
+            "`--policy.image_encoder_dtype=float32`, as on a CPU without bfloat16 arithmetic), `lerobot-train`'s "
+            "`updt_s` (the median over its log lines after the first) and `data_s`:"
         ),
         "",
-        "| policy | batch | updt_s | data_s | updates |",
-        "|---|---|---|---|---|",
+        "| cameras | policy | batch | updt_s | data_s | updates |",
+        "|---|---|---|---|---|---|",
     ]
     for result in report["results"]:
         lines.append(
-            f"| {result['policy']} | {result['batch_size']} | {result['median_update_s']:.3f} | "
-            f"{statistics.median(result['data_s']):.3f} | {result['steps']} |"
+            f"| {result['size']}x{result['size']} | {result['policy']} | {result['batch_size']} | "
+            f"{result['median_update_s']:.3f} | {statistics.median(result['data_s']):.3f} | {result['steps']} |"
         )
     return "\n".join(lines) + "\n"
 
