@@ -14,6 +14,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 
 from lerobot_rfmp import vision
 from lerobot_rfmp.configuration_rfmp import RFMPConfig
+from lerobot_rfmp.experiments.update_cost import LOG_TIMES
 from lerobot_rfmp.modeling_rfmp import RFMPPolicy
 from lerobot_rfmp.training_recipe import STATE_RECIPE, WINDOW_PIXEL_BUDGET, choose_recipe
 from lerobot_rfmp.vision import ImageEncoder
@@ -157,6 +158,7 @@ def test_lerobot_train_on_a_two_camera_recording_takes_the_visuomotor_recipe(rob
         f"--output_dir={output_dir}",
     )
     assert "RFMP training recipe 'visuomotor' (2 cameras at 96x96" in log
+    assert len(LOG_TIMES.findall(log)) == 2  # the update-cost benchmark reads one update and data time per line
     model_dir = output_dir / "checkpoints" / "last" / "pretrained_model"
     saved = json.loads((model_dir / "config.json").read_text())
     assert saved["training_recipe"] == "visuomotor" and saved["resize_shape"] == [64, 64]
