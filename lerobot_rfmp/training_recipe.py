@@ -17,10 +17,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from lerobot.configs import FeatureType, parser
+from lerobot.configs import FeatureType
+from lerobot.utils.constants import HF_LEROBOT_HOME
 from lerobot.utils.feature_utils import dataset_to_policy_features
 
+from .validation import lerobot_cli_setting
+
 _LOGGER = logging.getLogger(__name__)
+TRAIN_PROGRAMS = ("lerobot-train", "lerobot_train")  # its console script, and its module under `accelerate launch`
 
 # The fields a recipe chooses (None in a config: not set by the user).
 WINDOW_FIELDS = ("references_per_sample", "samples_per_reference", "observation_stride")
@@ -87,22 +91,11 @@ def choose_recipe(image_shapes: Mapping[str, tuple[int, ...]], context_window: i
 
 
 def command_line_image_shapes() -> dict[str, tuple[int, ...]] | None:
-    """The (3, H, W) shapes of the camera features of the dataset the command line trains on (`lerobot-train`'s
-    `--dataset.repo_id`, `--dataset.root`, from the command line or the `--config_path` file), from its local
-    metadata; None where the command line names no dataset or its metadata is not on this machine (nothing is
-    downloaded)."""
-    dataset = {}
-    config_path = parser.parse_arg("config_path")
-    if config_path and Path(config_path).is_file():
-        try:
-            dataset = json.loads(Path(config_path).read_text()).get("dataset") or {}
-        except (OSError, ValueError, AttributeError):
-            dataset = {}
-    repo_id = parser.parse_arg("dataset.repo_id") or dataset.get("repo_id")
-    root = parser.parse_arg("dataset.root") or dataset.get("root")
+    """The (3, H, W) shapes of the camera features of the dataset `lerobot-train` trains on (`--dataset.repo_id`,
+    `--dataset.root`, from the command line or the `--config_path` file), from its local metadata; None in other
+    programs, where no dataset is named, or where its metadata is not on this machine (nothing is downloaded)."""
+    repo_id, root = (lerobot_cli_setting(TRAIN_PROGRAMS, f"dataset.{name}") for name in ("repo_id", "root"))
     if root is None and repo_id:
-        from lerobot.utils.constants import HF_LEROBOT_HOME
-
         root = HF_LEROBOT_HOME / repo_id
     info = Path(root) / "meta" / "info.json" if root else None
     if info is None or not info.is_file():

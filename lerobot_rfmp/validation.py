@@ -94,13 +94,13 @@ def config_errors_logged(owner: str) -> Iterator[None]:
         raise
 
 
-def lerobot_cli_integer(programs: tuple[str, ...], name: str) -> int | None:
-    """The integer setting `name` (dotted, e.g. "eval.n_episodes") of the LeRobot command running in this process,
-    if it is one of `programs` (e.g. "lerobot-train", "lerobot_train"): read from the command line as LeRobot's
-    parser reads it (`lerobot.configs.parser.parse_arg`), else from its `--config_path` file. None in other
-    programs, or where the setting is not given or not an integer (LeRobot's parser names those).
+def lerobot_cli_setting(programs: tuple[str, ...], name: str):
+    """The setting `name` (dotted, e.g. "dataset.root") of the LeRobot command running in this process, if it is one
+    of `programs` (e.g. "lerobot-train", "lerobot_train"): read from the command line as LeRobot's parser reads it
+    (`lerobot.configs.parser.parse_arg`), else from its `--config_path` file. None in other programs, or where the
+    setting is not given (or the file does not parse: LeRobot's parser names that).
 
-    For the checks of LeRobot's own settings that RFMP's configs cannot see but must refuse for their users."""
+    For what RFMP's configs cannot see of LeRobot's own settings but must act on for their users."""
     from lerobot.configs import parser
 
     if Path(sys.argv[0]).stem not in programs:
@@ -108,9 +108,19 @@ def lerobot_cli_integer(programs: tuple[str, ...], name: str) -> int | None:
     value = parser.parse_arg(name)
     config_path = parser.parse_arg("config_path")
     if value is None and config_path is not None and Path(config_path).is_file():
-        value = json.loads(Path(config_path).read_text())
+        try:
+            value = json.loads(Path(config_path).read_text())
+        except (OSError, ValueError):
+            return None
         for part in name.split("."):
             value = value.get(part) if isinstance(value, dict) else None
+    return value
+
+
+def lerobot_cli_integer(programs: tuple[str, ...], name: str) -> int | None:
+    """`lerobot_cli_setting` as an integer; None where it is not given or not an integer (LeRobot's parser names
+    those)."""
+    value = lerobot_cli_setting(programs, name)
     try:
         return None if value is None else int(value)
     except (TypeError, ValueError):
