@@ -7,6 +7,7 @@ pooling, trained end-to-end with the vector field. No weights are downloaded: th
 or from a local torchvision ResNet-18 state dict.
 """
 
+import functools
 import logging
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from torch import Tensor, nn
 logger = logging.getLogger(__name__)
 
 
+@functools.cache  # asked at every encoded frame (`encoder_autocast_dtype`); the CPU does not change
 def cpu_computes_bfloat16() -> bool:
     """Whether this CPU has bfloat16 arithmetic (AVX512-BF16 or AMX). Without it torch emulates bfloat16, and the
     encoder under bfloat16 autocast is slower than in float32, not faster (measured on an AVX2-only CPU: 10.4 s
