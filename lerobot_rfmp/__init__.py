@@ -4,11 +4,10 @@ Importing this package registers the `rfmp` policy type with LeRobot, with its p
 `metaworld_state` environments and the simulated `lasa_sim` robot.
 """
 
-from . import (
+from lerobot_rfmp import (
     envs,  # noqa: F401  (registers the LASA and MetaWorld environments)
-    processor_rfmp,  # noqa: F401  (registers the per-factor normalization steps of saved pipelines)
     robots,  # noqa: F401  (registers the simulated LASA robot)
 )
-from .configuration_rfmp import RFMPConfig
+from lerobot_rfmp.policy import RFMPConfig, RFMPPolicy, make_rfmp_pre_post_processors
 
-__all__ = ["RFMPConfig"]
+__all__ = ["RFMPConfig", "RFMPPolicy", "make_rfmp_pre_post_processors"]

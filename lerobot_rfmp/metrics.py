@@ -9,7 +9,7 @@ squares, with the quaternion factor's distance sign-invariant (see `pointwise_di
 import numpy as np
 from dtaidistance import dtw_ndim
 
-from lerobot_rfmp.quaternions import continuous_hemisphere, quaternion_distance
+from lerobot_rfmp.geometry.quaternions import continuous_hemisphere, quaternion_distance
 
 MANIFOLDS = ("euclidean", "sphere", "orientation", "pose")
 
@@ -70,7 +70,7 @@ def pointwise_distance(a: np.ndarray, b: np.ndarray, manifold: str) -> np.ndarra
     On "euclidean" and "sphere" the Euclidean distance ||a - b|| (chordal on S^2). On "orientation" and "pose" the
     root of the sum of the squared distances of the factors: Euclidean for the position and the gripper, and for the
     quaternion the geodesic distance on S^3 to the nearer of q and -q, arccos |<q_a, q_b>| in [0, pi / 2] (half the
-    rotation angle; `lerobot_rfmp.quaternions.quaternion_distance`), so q and -q are at distance 0.
+    rotation angle; `lerobot_rfmp.geometry.quaternions.quaternion_distance`), so q and -q are at distance 0.
     """
     _check_manifold(manifold)
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
@@ -127,7 +127,7 @@ def normalized_coordinates(
 
 def continuous_quaternions(points: np.ndarray, manifold: str) -> np.ndarray:
     """The sequence of points (N, D) with the hemisphere of each quaternion factor made continuous along it
-    (`lerobot_rfmp.quaternions.continuous_hemisphere`): the same orientations, without the jumps from q to -q that
+    (`lerobot_rfmp.geometry.quaternions.continuous_hemisphere`): the same orientations, without the jumps from q to -q that
     would count as jerk. The points themselves on "euclidean" and "sphere"."""
     points = np.asarray(points, dtype=np.float64)
     if manifold not in _PRODUCT_FACTORS:

@@ -19,7 +19,7 @@ from pprint import pformat
 import draccus
 import torch
 
-from lerobot_rfmp.modeling_rfmp import FRAME_INDEX, RFMPPolicy  # importing the package registers RFMP
+from lerobot_rfmp.policy.modeling_rfmp import FRAME_INDEX, RFMPPolicy  # importing the package registers RFMP
 
 try:
     import grpc

@@ -7,11 +7,11 @@ Usage:
 
 One synchronous `lerobot-rollout` run and one robot client run per seed (the 7 demonstration starts by default),
 all clients served by one policy server on 127.0.0.1. Prints a Markdown table and writes OUTPUT_DIR/results.json and
-results.md; an interrupted run resumes (OUTPUT_DIR/runs). See `lerobot_rfmp.experiments.async_inference` and
+results.md; an interrupted run resumes (OUTPUT_DIR/runs). See `experiments.async_inference` and
 docs/async-inference.md.
 """
 
-from lerobot_rfmp.experiments.async_inference import main
+from experiments.async_inference import main
 
 if __name__ == "__main__":
     main()

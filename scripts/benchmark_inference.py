@@ -4,7 +4,7 @@ Usage:
     OMP_NUM_THREADS=1 python scripts/benchmark_inference.py --output outputs/benchmark_inference.json
     python scripts/benchmark_inference.py --quick   # a reduced grid, about a minute
 
-Every row is timed by `lerobot_rfmp.inference_timing.time_action_chunks` (batch 1, `torch.inference_mode`, full
+Every row is timed by `experiments.inference_timing.time_action_chunks` (batch 1, `torch.inference_mode`, full
 observation history, warm-up, then repeated `predict_action_chunk` calls; median and p90). The weights are freshly
 initialized, not trained: the cost of a chunk does not depend on the weights for the fixed-step solvers and the
 diffusion samplers (dopri5 adapts its steps to the field, so its row is only indicative for an untrained field).
@@ -37,10 +37,10 @@ from pathlib import Path
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
 
-from lerobot_rfmp.configuration_rfmp import RFMPConfig
-from lerobot_rfmp.experiments.commands import check_output_files
-from lerobot_rfmp.inference_timing import time_action_chunks
-from lerobot_rfmp.modeling_rfmp import RFMPPolicy
+from experiments.commands import check_output_files
+from experiments.inference_timing import time_action_chunks
+from lerobot_rfmp.policy.configuration_rfmp import RFMPConfig
+from lerobot_rfmp.policy.modeling_rfmp import RFMPPolicy
 
 DIMS = {"euclidean": 2, "sphere": 3}
 IMAGE_SHAPE = (3, 48, 48)

@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from lerobot_rfmp.experiments.update_cost import markdown_page, measure_update_cost, prepare_dataset, write_report
+from experiments.update_cost import markdown_page, measure_update_cost, prepare_dataset, write_report
 
 
 def main() -> None:

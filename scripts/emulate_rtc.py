@@ -7,10 +7,10 @@ Usage:
 
 CONSUMED actions are executed while a chunk is computed, LeRobot's queue drops its first DROPPED rows and the policy
 is told the inference delay DELAY (`--case CONSUMED:DROPPED:DELAY`, repeatable). Prints a Markdown table and writes
-the JSON. See `lerobot_rfmp.experiments.rtc_emulation` and docs/smooth-motions.md.
+the JSON. See `experiments.rtc_emulation` and docs/smooth-motions.md.
 """
 
-from lerobot_rfmp.experiments.rtc_emulation import main
+from experiments.rtc_emulation import main
 
 if __name__ == "__main__":
     main()

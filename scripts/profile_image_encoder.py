@@ -2,7 +2,7 @@
 
     OMP_NUM_THREADS=1 python scripts/profile_image_encoder.py --output outputs/profile_image_encoder.json
 
-Times forward + backward + Adam of `lerobot_rfmp.vision.ImageEncoder` (GroupNorm ResNet-18 trunk, spatial-softmax
+Times forward + backward + Adam of `lerobot_rfmp.policy.vision.ImageEncoder` (GroupNorm ResNet-18 trunk, spatial-softmax
 keypoints, linear head) at one batch size, side by side in one run, and prints a table (ms per image, medians of
 the timed repetitions after a warm-up).
 """
@@ -15,8 +15,8 @@ from pathlib import Path
 
 import torch
 
-from lerobot_rfmp.experiments.commands import check_output_files
-from lerobot_rfmp.vision import ImageEncoder
+from experiments.commands import check_output_files
+from lerobot_rfmp.policy.vision import ImageEncoder
 
 
 def time_update(encoder: ImageEncoder, images: torch.Tensor, bfloat16: bool, repeats: int) -> float:

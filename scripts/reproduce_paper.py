@@ -1,5 +1,5 @@
 """Reproduce the RFMP paper's experiments (Tables I-IV, Figs. 1, 2, 3 and 5) with RFMP and LeRobot's diffusion
-policy; the pipeline is `lerobot_rfmp.experiments.reproduction`, the results are in docs/reproduction.md.
+policy; the pipeline is `experiments.reproduction`, the results are in docs/reproduction.md.
 
     python scripts/reproduce_paper.py --output-dir outputs/paper            # everything (hours on a 2-core CPU)
     python scripts/reproduce_paper.py --output-dir outputs/paper --experiments trajectory --seeds 0
@@ -9,7 +9,7 @@ A finished run keeps its `result.json` and is not redone, so an interrupted repr
 The same command runs on a GPU machine with `--device cuda`.
 """
 
-from lerobot_rfmp.experiments.reproduction import main
+from experiments.reproduction import main
 
 if __name__ == "__main__":
     main()

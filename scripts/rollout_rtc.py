@@ -8,10 +8,10 @@ Usage:
 One `lerobot-rollout --strategy.type=episodic` run per mode, inference time and seed (7 demonstration starts by
 default); the episodes are recorded as LeRobotDatasets under OUTPUT_DIR/datasets and measured from there. Prints a
 Markdown table and writes OUTPUT_DIR/results.json and results.md; an interrupted run resumes (OUTPUT_DIR/runs).
-See `lerobot_rfmp.experiments.rollout_rtc` and docs/rollout.md.
+See `experiments.rollout_rtc` and docs/rollout.md.
 """
 
-from lerobot_rfmp.experiments.rollout_rtc import main
+from experiments.rollout_rtc import main
 
 if __name__ == "__main__":
     main()

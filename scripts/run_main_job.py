@@ -1,5 +1,5 @@
 """The main job: train RFMP on LASA Sshape on R^2 and S^2 with `lerobot-train`, evaluate it with `lerobot-eval` and
-its own rollouts, and write a PNG of the rollouts and the metrics (`lerobot_rfmp.experiments.main_job`).
+its own rollouts, and write a PNG of the rollouts and the metrics (`experiments.main_job`).
 
 Usage: `python scripts/run_main_job.py --output-dir outputs/main` (what `make main` runs). Each step is skipped when
 its output exists, so an interrupted run resumes; `--fresh` starts over (it deletes only
@@ -7,7 +7,7 @@ an output directory the job made, marked by its `.rfmp_main_job` file). `--shape
 same pipeline, with the same training settings, on another LASA shape.
 """
 
-from lerobot_rfmp.experiments.main_job import main
+from experiments.main_job import main
 
 if __name__ == "__main__":
     main()

@@ -5,7 +5,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from commands import BIN, run
+from helpers.commands import BIN, run
 
 from lerobot_rfmp.datasets.convert_lasa import convert_lasa
 
@@ -64,7 +64,7 @@ def rfmp_checkpoint(tmp_path_factory, sshape_dataset) -> Callable[[str], Path]:
 def robot_dataset(tmp_path_factory) -> Path:
     """The root of a small recording shaped like a user's robot (two RGB cameras at 96x96, six joints), written with
     LeRobot's API once per worker (tests only read it)."""
-    from lerobot_rfmp.experiments.robot_dataset import write_robot_dataset
+    from experiments.robot_dataset import write_robot_dataset
 
     root = tmp_path_factory.mktemp("datasets") / "robot"
     write_robot_dataset(root, episodes=3, frames=40)

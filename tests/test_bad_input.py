@@ -5,9 +5,9 @@ anything is deleted. (The Python-level checks are next to the code they guard, i
 from pathlib import Path
 
 import pytest
-from commands import BIN, run
+from helpers.commands import BIN, run
 
-from lerobot_rfmp.experiments import continuation, main_job, rtc_emulation
+from experiments import continuation, main_job, rtc_emulation
 
 
 @pytest.mark.slow

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from commands import BIN, run
+from helpers.commands import BIN, run
 
 DIMS = {"euclidean": 2, "sphere": 3}
 
@@ -125,7 +125,7 @@ def assert_checkpoint_acts_like_lerobots_own_load(checkpoint: Path, manifold: st
 
     import lerobot_rfmp  # noqa: F401  (registers the policy for Python users)
     from lerobot_rfmp.envs import LasaEnvConfig
-    from lerobot_rfmp.modeling_rfmp import RFMPPolicy
+    from lerobot_rfmp.policy.modeling_rfmp import RFMPPolicy
 
     direct = RFMPPolicy.from_pretrained(checkpoint).eval()
     config = PreTrainedConfig.from_pretrained(checkpoint)

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 import torch
-from commands import BIN, run
+from helpers.commands import BIN, run
 from test_cli import assert_checkpoint_acts_like_lerobots_own_load
 from test_rfmp_policy import make_config, training_batch
 
-from lerobot_rfmp.modeling_rfmp import RFMPPolicy
+from lerobot_rfmp.policy.modeling_rfmp import RFMPPolicy
 
 
 def test_each_process_draws_its_own_training_samples(monkeypatch):
@@ -51,7 +51,7 @@ def test_two_process_training_with_accelerate(sshape_dataset, tmp_path):
         "--mixed_precision=no",
         "--dynamo_backend=no",
         f"--main_process_port={_free_port()}",
-        str(Path(__file__).parent / "data_parallel_probe.py"),
+        str(Path(__file__).parent / "helpers" / "data_parallel_probe.py"),
         str(tmp_path),
         "--policy.type=rfmp",
         "--dataset.repo_id=local/lasa_sshape_euclidean",

@@ -19,7 +19,7 @@ One episode per demonstration, one frame per step (200):
 
 Every state and action feature declares its policy manifold in `meta/info.json`, as
 `features[key]["info"]["manifold"]` ("euclidean", "sphere" or "euclidean:3,sphere:4,euclidean:1"; read it with
-`lerobot_rfmp.datasets.feature_manifolds.feature_manifold`).
+`lerobot_rfmp.policy.feature_manifolds.feature_manifold`).
 
 Usage: `lerobot-rfmp-convert-lasa --shape Sshape --manifold sphere --root data/lasa_sshape_sphere`, then train with
 `lerobot-train --dataset.repo_id=local/lasa_sshape_sphere --dataset.root=data/lasa_sshape_sphere ...`.
@@ -39,7 +39,6 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_IMAGES, OBS_STATE
 
-from lerobot_rfmp.datasets.feature_manifolds import with_commanded_feature, with_manifold
 from lerobot_rfmp.datasets.writing import DatasetRootError, staged_dataset
 from lerobot_rfmp.hub.checks import MissingHubTokenError, check_repo_id, check_token
 from lerobot_rfmp.lasa import (
@@ -54,6 +53,7 @@ from lerobot_rfmp.lasa import (
 from lerobot_rfmp.lasa.dataset_card import lasa_dataset_card_kwargs
 from lerobot_rfmp.lasa.poses import AXIS_NAMES as POSE_AXIS_NAMES
 from lerobot_rfmp.lasa.rendering import CAMERAS, OBSERVATION_SIZE, check_camera_names, render_camera
+from lerobot_rfmp.policy.feature_manifolds import with_commanded_feature, with_manifold
 
 _AXIS_NAMES = {"euclidean": ["x", "y"], "sphere": ["x", "y", "z"], **POSE_AXIS_NAMES}
 
@@ -89,7 +89,7 @@ def dataset_features(
 ) -> dict[str, dict]:
     """The LeRobot feature specification of a converted LASA dataset; the state and action features declare their
     manifold and the action declares that it commands the state, its next value
-    (`lerobot_rfmp.datasets.feature_manifolds`). `images=None` takes `default_images(manifold)`; `cameras` replace
+    (`lerobot_rfmp.policy.feature_manifolds`). `images=None` takes `default_images(manifold)`; `cameras` replace
     the 48x48 picture by RGB cameras of side `image_size`."""
     images = _check_images(manifold, images)
     names = _AXIS_NAMES[manifold]

@@ -17,7 +17,7 @@ from lerobot_rfmp.envs.lasa_env import (
 )
 from lerobot_rfmp.lasa import LasaDemonstrations, load_demonstrations
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE
-from lerobot_rfmp.validation import config_errors_logged, lerobot_cli_integer
+from lerobot_rfmp.policy.validation import config_errors_logged, lerobot_cli_integer
 
 # LeRobot's evaluation command: `_checked_demonstrations` reads its `--eval.n_episodes`.
 _EVALUATING_PROGRAMS = ("lerobot-eval", "lerobot_eval")

@@ -7,7 +7,7 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 from lerobot_rfmp.envs.metaworld_env import DEFAULT_RENDER_SIZE, METAWORLD_FPS, METAWORLD_GYM_ID, check_obs_type
-from lerobot_rfmp.validation import config_errors_logged
+from lerobot_rfmp.policy.validation import config_errors_logged
 
 
 @EnvConfig.register_subclass("metaworld_state")

@@ -8,12 +8,18 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from lerobot_rfmp.geometry.quaternions import quaternion_distance
 from lerobot_rfmp.lasa import POSE_MANIFOLDS, load_demonstrations, render_observation_image, render_scene
 from lerobot_rfmp.lasa.poses import planar_view
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE, check_camera_names, render_camera
 from lerobot_rfmp.metrics import demonstration_bounds, dtw_distance, normalized_coordinates, pointwise_distance
-from lerobot_rfmp.quaternions import quaternion_distance
-from lerobot_rfmp.validation import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, check_number_types, check_numeric_settings
+from lerobot_rfmp.policy.validation import (
+    AT_LEAST_ONE,
+    NON_NEGATIVE,
+    POSITIVE,
+    check_number_types,
+    check_numeric_settings,
+)
 
 LASA_GYM_ID = "lerobot_rfmp/LASA-v0"
 DEFAULT_EPISODE_LENGTH = 250

@@ -10,10 +10,16 @@ from collections.abc import Callable
 
 import torch
 
-from .base_distributions import ManifoldBaseDistribution
-from .geodesic_path import GeodesicProbabilityPath
-from .manifolds import check_point_on_manifold, factor_slices, is_euclidean, make_manifold
-from .ode_solvers import FIXED_STEP_SOLVERS, ODE_SOLVERS, GridVectorField, check_solver, sample_flow
+from lerobot_rfmp.geometry.base_distributions import ManifoldBaseDistribution
+from lerobot_rfmp.geometry.geodesic_path import GeodesicProbabilityPath
+from lerobot_rfmp.geometry.manifolds import check_point_on_manifold, factor_slices, is_euclidean, make_manifold
+from lerobot_rfmp.geometry.ode_solvers import (
+    FIXED_STEP_SOLVERS,
+    ODE_SOLVERS,
+    GridVectorField,
+    check_solver,
+    sample_flow,
+)
 
 QUATERNION_SIZE = 4
 """A sphere factor of this many ambient dimensions (S^3) holds unit quaternions, where q and -q are one rotation."""

@@ -6,7 +6,7 @@ A product manifold draws each factor independently.
 
 import torch
 
-from .manifolds import Sphere, factor_slices
+from lerobot_rfmp.geometry.manifolds import Sphere, factor_slices
 
 
 class ManifoldBaseDistribution:

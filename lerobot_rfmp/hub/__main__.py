@@ -1,5 +1,5 @@
 """`python -m lerobot_rfmp.hub`: the same as `lerobot-rfmp-push-eval-results`."""
 
-from .eval_results import main
+from lerobot_rfmp.hub.eval_results import main
 
 main()

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from huggingface_hub import HfApi
 
-from .checks import MissingHubTokenError, check_repo_id, check_token
-from .model_card import policy_model_card
+from lerobot_rfmp.hub.checks import MissingHubTokenError, check_repo_id, check_token
+from lerobot_rfmp.hub.model_card import policy_model_card
 
 
 def read_eval_info(path: Path) -> dict:
@@ -56,7 +56,7 @@ def push_eval_results(
     """
     from lerobot.configs.train import TrainPipelineConfig
 
-    from ..modeling_rfmp import RFMPPolicy
+    from lerobot_rfmp.policy.modeling_rfmp import RFMPPolicy
 
     checkpoint, eval_info_path = Path(checkpoint), Path(eval_info_path)
     # A local directory, checked here: `from_pretrained` would take a missing path for a Hub repo id.

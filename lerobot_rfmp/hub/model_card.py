@@ -5,9 +5,9 @@ from typing import Any
 
 from huggingface_hub import ModelCard, ModelCardData
 
-from ..configuration_rfmp import RFMPConfig
-from ..lasa.data import parse_task_description
-from ..lasa.dataset_card import LASA_BIBTEX
+from lerobot_rfmp.lasa.data import parse_task_description
+from lerobot_rfmp.lasa.dataset_card import LASA_BIBTEX
+from lerobot_rfmp.policy.configuration_rfmp import RFMPConfig
 
 DISTRIBUTION = "lerobot_policy_rfmp"
 """The plugin's distribution name (what `pip install` takes and what LeRobot's CLIs discover)."""
@@ -21,7 +21,7 @@ PAPER_BIBTEX = """@inproceedings{braun2024rfmp,
 
 
 def _manifold_description(config: RFMPConfig) -> str:
-    from ..geometry.manifolds import parse_manifold_spec
+    from lerobot_rfmp.geometry.manifolds import parse_manifold_spec
 
     dim = config.action_feature.shape[0] if config.action_feature is not None else None
     if config.manifold == "euclidean":
@@ -234,7 +234,7 @@ def policy_model_card(
             "```python\n"
             "import lerobot_rfmp  # registers the 'rfmp' policy type with LeRobot\n"
             "from lerobot.policies.factory import make_pre_post_processors\n"
-            "from lerobot_rfmp.modeling_rfmp import RFMPPolicy\n\n"
+            "from lerobot_rfmp.policy.modeling_rfmp import RFMPPolicy\n\n"
             f'policy = RFMPPolicy.from_pretrained("{repo_id}")\n'
             f'preprocessor, postprocessor = make_pre_post_processors(policy.config, pretrained_path="{repo_id}")\n'
             "policy.reset()  # at the start of every episode\n"

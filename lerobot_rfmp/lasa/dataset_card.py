@@ -1,7 +1,7 @@
 """The Hub dataset card of a converted LASA dataset, with the data's source, licence and citation."""
 
-from .poses import GRIPPER_CLOSING_RADIUS, ORIENTATION_RADIUS, POSE_MANIFOLDS, POSE_SPEC
-from .sphere_projection import SPHERE_SCALE
+from lerobot_rfmp.lasa.poses import GRIPPER_CLOSING_RADIUS, ORIENTATION_RADIUS, POSE_MANIFOLDS, POSE_SPEC
+from lerobot_rfmp.lasa.sphere_projection import SPHERE_SCALE
 
 LASA_BIBTEX = """@article{khansarizadeh2011seds,
     author = {Khansari-Zadeh, S. Mohammad and Billard, Aude},

@@ -32,7 +32,7 @@ whose goal is [0, 0, 0, 0, 1, 0, 0, 0].
 
 import numpy as np
 
-from lerobot_rfmp.quaternions import (
+from lerobot_rfmp.geometry.quaternions import (
     continuous_hemisphere,
     quaternion_conjugate,
     quaternion_exp,

@@ -14,7 +14,7 @@ of them succeeded; the dropped ones are counted. One frame per step, at MetaWorl
   policy, which needs an environment state or an image besides the robot state;
 - `task`: the task name, e.g. "reach-v3".
 
-The action declares the Euclidean manifold (`lerobot_rfmp.datasets.feature_manifolds`); the state declares none,
+The action declares the Euclidean manifold (`lerobot_rfmp.policy.feature_manifolds`); the state declares none,
 since RFMP checks a declared state manifold against the action's, dimension included (39 against 4), and treats an
 undeclared state as living on the action's manifold, here R^n.
 `meta/metaworld.json` lists the seeds of the kept and the dropped episodes, so that an evaluation can use others.
@@ -31,7 +31,6 @@ import datasets
 import numpy as np
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE, SUCCESS
 
-from lerobot_rfmp.datasets.feature_manifolds import with_manifold
 from lerobot_rfmp.datasets.writing import DatasetRootError, staged_dataset
 from lerobot_rfmp.metaworld.tasks import (
     ACTION_DIM,
@@ -45,6 +44,7 @@ from lerobot_rfmp.metaworld.tasks import (
     make_task_env,
     reset_episode,
 )
+from lerobot_rfmp.policy.feature_manifolds import with_manifold
 
 RECORDING_FILE = "metaworld.json"
 """The recording's seeds, in the dataset's `meta/` directory."""

@@ -6,7 +6,7 @@ from lerobot.robots.config import RobotConfig
 
 from lerobot_rfmp.envs.lasa_env import STARTS, check_settings
 from lerobot_rfmp.lasa import load_demonstrations
-from lerobot_rfmp.validation import config_errors_logged
+from lerobot_rfmp.policy.validation import config_errors_logged
 
 
 @RobotConfig.register_subclass("lasa_sim")

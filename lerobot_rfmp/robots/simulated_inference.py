@@ -28,7 +28,7 @@ from lerobot.configs import PipelineFeatureType, PolicyFeature
 from lerobot.processor import PolicyAction, PolicyActionProcessorStep, PolicyProcessorPipeline, ProcessorStepRegistry
 from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
 
-from lerobot_rfmp.validation import NON_NEGATIVE, check_numeric_settings
+from lerobot_rfmp.policy.validation import NON_NEGATIVE, check_numeric_settings
 
 POSTPROCESSOR_NAME = "policy_postprocessor"
 

@@ -1,0 +1,181 @@
+"""The paper's experiments, the budgets a run trains and evaluates with, the datasets each policy trains on and the
+`lerobot-train` command of a run."""
+
+import json
+import math
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+from experiments.commands import run_command
+
+# The training configs are files of the repository, beside this package.
+CONFIGS_DIR = Path(__file__).resolve().parents[1] / "configs"
+POLICIES = ("rfmp", "diffusion")
+# RFMP samples at its config's `sampling_temperature`; the paper samples the full base distribution. Both are
+# evaluated on the same checkpoints, the second as a table row of its own.
+PAPER_SAMPLING = "rfmp_paper_sampling"
+LABELS = {"rfmp": "RFMP", PAPER_SAMPLING: "RFMP, temperature 1 (paper)", "diffusion": "DP"}
+MANIFOLD_LABELS = {"euclidean": "R^2", "sphere": "S^2", "orientation": "S^3", "pose": "R^3 x S^3 x R"}
+RANDOM_STARTS = 20
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One dataset and policy set-up of the paper, trained for both policies."""
+
+    shape: str
+    manifold: str
+    horizon: int = 8
+    visuomotor: bool = False
+    rfmp_steps: int | None = None
+    """RFMP's training steps where the config's are too few for the dataset; None keeps the config's."""
+
+    @property
+    def name(self) -> str:
+        return f"{self.shape.lower()}_{self.manifold}_ta{self.horizon}" + ("_visuomotor" if self.visuomotor else "")
+
+    @property
+    def label(self) -> str:
+        shape = {"Sshape": "S", "WShape": "W", "JShape": "J", "Multi_L": "multi-L"}.get(self.shape, self.shape)
+        return f"{shape}, {MANIFOLD_LABELS[self.manifold]}"
+
+
+TABLES = {
+    "trajectory": [
+        Experiment("Sshape", "euclidean"),
+        Experiment("Sshape", "sphere"),
+        # At the configs' 5000 steps RFMP has not learned W's wide-arc demonstration (DTWD 8.2 from its start, DP
+        # 3.2); at 20000 it has (2.9-4.5 over three seeds), in about the wall time of DP's runs on W.
+        Experiment("WShape", "sphere", rfmp_steps=20_000),
+        Experiment("Multi_L", "sphere"),
+    ],
+    "horizon": [Experiment("Sshape", m, h) for m in ("euclidean", "sphere") for h in (2, 4, 8)],
+    "visuomotor": [
+        Experiment("Sshape", "euclidean", visuomotor=True),
+        Experiment("JShape", "euclidean", visuomotor=True),
+        Experiment("Sshape", "sphere", visuomotor=True),
+        Experiment("WShape", "sphere", visuomotor=True),
+    ],
+    # Not in the paper: orientations and full poses (docs/poses.md), where a Euclidean policy's quaternions leave S^3.
+    "poses": [Experiment("Sshape", "orientation"), Experiment("Sshape", "pose")],
+}
+QUICK_EXPERIMENTS = [
+    Experiment("Sshape", "euclidean"),
+    Experiment("Sshape", "sphere"),
+    Experiment("Sshape", "sphere", 2),
+    Experiment("Sshape", "euclidean", visuomotor=True),
+]
+
+
+@dataclass(frozen=True)
+class Budget:
+    """What one run costs: training (steps, batch size, loader workers), rollouts and timing; None keeps the
+    configs' training settings, all demonstration starts and the environment's episode length and DP's
+    denoising steps."""
+
+    steps: int | None = None
+    batch_size: int | None = None
+    num_workers: int | None = None
+    demo_starts: int | None = None
+    random_starts: int = RANDOM_STARTS
+    episode_length: int | None = None
+    diffusion_inference_steps: int | None = None
+    timing_repeats: int = 20
+
+
+QUICK_BUDGET = Budget(
+    steps=10,
+    batch_size=4,
+    num_workers=0,
+    demo_starts=2,
+    random_starts=2,
+    episode_length=60,
+    diffusion_inference_steps=10,
+    timing_repeats=3,
+)
+
+
+def dataset_variant(policy: str, experiment: Experiment) -> tuple[str, list[str]]:
+    """The dataset a policy trains on and the converter flags that make it: both policies see the same information
+    (DP without images needs `observation.environment_state`, a copy of the state, besides the state)."""
+    if experiment.visuomotor:
+        return "images", []
+    if policy == "diffusion":
+        return "envstate", ["--no-images", "--environment-state"]
+    return "states", ["--no-images"]
+
+
+def observation_type(policy: str, experiment: Experiment) -> str:
+    """The environment's `obs_type` that gives a policy what its dataset gave it."""
+    if experiment.visuomotor:
+        return "pixels_agent_pos"
+    return "environment_state_agent_pos" if policy == "diffusion" else "state"
+
+
+def prepare_dataset(policy: str, experiment: Experiment, data_dir: Path, logs: Path) -> tuple[str, Path]:
+    """Convert the policy's dataset of the experiment under `data_dir` unless it is there; return its repo id and
+    root."""
+    variant, flags = dataset_variant(policy, experiment)
+    name = f"lasa_{experiment.shape.lower()}_{experiment.manifold}_{variant}"
+    root = data_dir / name
+    if not (root / "meta" / "info.json").exists():
+        shutil.rmtree(root, ignore_errors=True)
+        command = ["lerobot-rfmp-convert-lasa", "--shape", experiment.shape, "--manifold", experiment.manifold]
+        run_command([*command, "--root", str(root), *flags], logs / f"convert_{name}.log")
+    return f"local/{name}", root
+
+
+def train_command(
+    policy: str,
+    experiment: Experiment,
+    seed: int,
+    repo_id: str,
+    root: Path,
+    train_dir: Path,
+    budget: Budget,
+    device: str,
+) -> list[str]:
+    """The `lerobot-train` command of one run: the policy's config for the experiment's manifold and inputs, with
+    the experiment's horizon and the budget's overrides."""
+    config_path = CONFIGS_DIR / (
+        f"{policy}_lasa_sshape_{experiment.manifold}{'_visuomotor' if experiment.visuomotor else ''}.json"
+    )
+    command = [
+        "lerobot-train",
+        f"--config_path={config_path}",
+        f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={root}",
+        f"--output_dir={train_dir}",
+        f"--seed={1000 + seed}",
+        f"--policy.device={device}",
+        f"--policy.horizon={experiment.horizon}",
+        f"--policy.n_action_steps={experiment.horizon // 2}",
+    ]
+    if policy == "diffusion":
+        down_dims = json.loads(config_path.read_text())["policy"]["down_dims"]
+        # The U-Net halves the horizon at each level but the last: a short horizon keeps fewer levels.
+        levels = min(len(down_dims), int(math.log2(experiment.horizon)))
+        if levels < len(down_dims):
+            command.append(f"--policy.down_dims=[{','.join(map(str, down_dims[:levels]))}]")
+        if budget.diffusion_inference_steps is not None:
+            command.append(f"--policy.num_inference_steps={budget.diffusion_inference_steps}")
+    steps = experiment.rfmp_steps if policy == "rfmp" else None
+    steps = budget.steps if budget.steps is not None else steps
+    if steps is not None:
+        command += [f"--steps={steps}", f"--save_freq={steps}", f"--log_freq={steps}"]
+    if budget.batch_size is not None:
+        command.append(f"--batch_size={budget.batch_size}")
+    if budget.num_workers is not None:
+        command.append(f"--num_workers={budget.num_workers}")
+    return command
+
+
+def run_directory(output_dir: Path, experiment: Experiment, policy: str, seed: int) -> Path:
+    """Where a reproduction run keeps its checkpoint, training time and `result.json`."""
+    return output_dir / "runs" / experiment.name / policy / f"seed{seed}"
+
+
+def checkpoint_path(run_dir: Path) -> Path:
+    """The last checkpoint of a run's training."""
+    return run_dir / "train" / "checkpoints" / "last" / "pretrained_model"

@@ -1,0 +1,191 @@
+"""The main job: convert a LASA shape on R^2 and S^2, train RFMP on each with `lerobot-train`, evaluate each with
+`lerobot-eval` (from the demonstration starts with several seeds and from random starts), then write a PNG of the
+rollouts over the demonstrations and the metrics (JSON and a Markdown table).
+
+Each step is skipped when its output exists, so an interrupted run resumes; `--fresh` starts over (it deletes only
+an output directory the job made, marked by its `.rfmp_main_job` file). `--shape WShape
+--manifolds sphere` runs the same pipeline, with the same training settings, on another LASA shape.
+"""
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from experiments.commands import run_command
+from experiments.definitions import CONFIGS_DIR, RANDOM_STARTS
+from experiments.figures import plot_main_job_rollouts
+from experiments.tables import main_job_table
+from lerobot_rfmp.lasa import AVAILABLE_SHAPES
+
+MANIFOLDS = ("euclidean", "sphere")
+DEMO_EVAL_SEEDS = (0, 1, 2)
+JOB_MARKER = ".rfmp_main_job"
+"""The file the job writes into its output directory: `--fresh` deletes only a directory that holds it."""
+
+
+def dataset_root(data_dir: Path, shape: str, manifold: str) -> Path:
+    return data_dir / f"lasa_{shape.lower()}_{manifold}"
+
+
+def is_converted(dataset: Path) -> bool:
+    """Whether `dataset` holds a converted dataset (its `meta/info.json`); an empty directory is converted into."""
+    return (dataset / "meta" / "info.json").is_file()
+
+
+def check_paths(output_dir: Path, data_dir: Path, shape: str, manifolds: list[str]) -> None:
+    """Raise ValueError naming the path, before anything is written or deleted, for an output directory this job
+    did not create (a file, or a non-empty directory without `JOB_MARKER`) or a dataset directory that is neither a
+    converted dataset nor empty."""
+    if output_dir.exists() and not output_dir.is_dir():
+        raise ValueError(f"--output-dir {output_dir} is a file, not a directory: choose another --output-dir.")
+    if output_dir.is_dir() and any(output_dir.iterdir()) and not (output_dir / JOB_MARKER).is_file():
+        raise ValueError(
+            f"--output-dir {output_dir} holds files that this job did not write (it has no {JOB_MARKER}): the job "
+            "neither writes into nor deletes such a directory. Choose a new or empty --output-dir; if it is the "
+            f"output of an earlier run of this job, mark it as such: `touch {output_dir / JOB_MARKER}`."
+        )
+    for manifold in manifolds:
+        dataset = dataset_root(data_dir, shape, manifold)
+        if dataset.exists() and not is_converted(dataset) and not (dataset.is_dir() and not any(dataset.iterdir())):
+            raise ValueError(
+                f"{dataset} (under --data-dir) exists but is not a converted LASA dataset (no meta/info.json): "
+                "delete it, or pass another --data-dir."
+            )
+
+
+def prepare_output_dir(output_dir: Path, fresh: bool) -> None:
+    """Create `output_dir` marked as this job's (`JOB_MARKER`); with `fresh`, delete it first. Only after
+    `check_paths`, which refuses a directory the job did not create."""
+    if fresh and output_dir.exists():
+        shutil.rmtree(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    (output_dir / JOB_MARKER).touch()
+
+
+def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Path) -> dict:
+    """Convert, train and evaluate one manifold, each step unless its output exists; the manifold's results."""
+    logs = output_dir / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    dataset = dataset_root(data_dir, shape, manifold)
+    train_dir = output_dir / f"train_{manifold}"
+    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
+    timings = {}
+    if not is_converted(dataset):
+        timings["convert_s"] = run_command(
+            [
+                "lerobot-rfmp-convert-lasa",
+                "--shape",
+                shape,
+                "--manifold",
+                manifold,
+                "--root",
+                str(dataset),
+                "--no-images",
+            ],
+            logs / f"convert_{manifold}.log",
+        )
+    wall_time_file = train_dir / "train_wall_s.json"  # kept beside the checkpoint for resumed jobs
+    if not checkpoint.exists():
+        shutil.rmtree(train_dir, ignore_errors=True)
+        timings["train_s"] = run_command(
+            [
+                "lerobot-train",
+                f"--config_path={CONFIGS_DIR / f'rfmp_lasa_sshape_{manifold}.json'}",
+                f"--dataset.repo_id=local/lasa_{shape.lower()}_{manifold}",
+                f"--dataset.root={dataset}",
+                f"--output_dir={train_dir}",
+            ],
+            logs / f"train_{manifold}.log",
+        )
+        wall_time_file.write_text(json.dumps(timings["train_s"]))
+    if wall_time_file.exists():
+        timings["train_s"] = json.loads(wall_time_file.read_text())
+    results = {"timings": timings, "checkpoint": str(checkpoint)}
+    # The demonstration starts are few: lerobot-eval runs them with several seeds (the policy's draws differ).
+    evaluations = [("demo", 7, seed) for seed in DEMO_EVAL_SEEDS] + [("random", RANDOM_STARTS, 0)]
+    for start, n_episodes, seed in evaluations:
+        name = f"eval_{manifold}_{start}" + (f"_seed{seed}" if seed else "")
+        eval_dir = output_dir / name
+        if not (eval_dir / "eval_info.json").exists():
+            shutil.rmtree(eval_dir, ignore_errors=True)
+            timings[f"{name}_s"] = run_command(
+                [
+                    "lerobot-eval",
+                    f"--policy.path={checkpoint}",
+                    "--env.type=lasa",
+                    f"--env.task={shape}",
+                    f"--env.manifold={manifold}",
+                    f"--env.start={start}",
+                    f"--eval.n_episodes={n_episodes}",
+                    f"--eval.batch_size={min(n_episodes, 10)}",
+                    "--eval.use_async_envs=false",
+                    "--policy.device=cpu",
+                    f"--seed={seed}",
+                    f"--output_dir={eval_dir}",
+                ],
+                logs / f"{name}.log",
+            )
+        info = json.loads((eval_dir / "eval_info.json").read_text())
+        results.setdefault(f"pc_success_{start}_per_seed", []).append(info["overall"]["pc_success"])
+    for start in ("demo", "random"):
+        results[f"pc_success_{start}"] = sum(results[f"pc_success_{start}_per_seed"]) / len(
+            results[f"pc_success_{start}_per_seed"]
+        )
+    results["rollouts"] = measure_rollouts(checkpoint, shape, manifold)
+    return results
+
+
+def measure_rollouts(checkpoint: Path, shape: str, manifold: str) -> dict:
+    """Closed-loop rollouts of the checkpoint in the LASA env from every demonstration start and from random
+    starts: per kind of start, the paths, the DTWD mean and median, the success and the `select_action` time."""
+    from experiments.evaluation import evaluate_rollouts
+    from experiments.rollouts import load_policy
+    from lerobot_rfmp.lasa import load_demonstrations
+
+    demonstrations = load_demonstrations(shape, manifold)
+    starts = {"demo": list(range(demonstrations.n_demos)), "random": list(range(RANDOM_STARTS))}
+    evaluated = evaluate_rollouts(load_policy(checkpoint), demonstrations, starts)
+    out = {}
+    for start, rollouts in evaluated.items():
+        dtwd = [m["dtwd"] for m in rollouts["metrics"]]
+        out[start] = {
+            "paths": rollouts["paths"],
+            "dtwd_mean": float(np.mean(dtwd)),
+            "dtwd_median": float(np.median(dtwd)),
+            "pc_success": 100 * float(np.mean(rollouts["is_success"])),
+            "select_action_ms_mean": rollouts["select_action_ms_mean"],
+        }
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--output-dir", type=Path, default=Path("outputs/main"))
+    parser.add_argument("--data-dir", type=Path, default=Path("data"), help="where the converted datasets go")
+    parser.add_argument(
+        "--fresh", action="store_true", help=f"delete the output directory of an earlier run first (with {JOB_MARKER})"
+    )
+    parser.add_argument("--shape", default="Sshape", choices=AVAILABLE_SHAPES, help="the LASA shape (default: Sshape)")
+    parser.add_argument("--manifolds", nargs="+", choices=MANIFOLDS, default=list(MANIFOLDS))
+    args = parser.parse_args(argv)
+    # Every argument and path is checked before anything is deleted or written.
+    try:
+        check_paths(args.output_dir, args.data_dir, args.shape, args.manifolds)
+    except ValueError as error:
+        parser.error(str(error))
+    prepare_output_dir(args.output_dir, args.fresh)
+    start = time.perf_counter()
+    results = {m: train_and_evaluate(args.shape, m, args.output_dir, args.data_dir) for m in args.manifolds}
+    results["main_job_wall_s"] = time.perf_counter() - start
+    plot_main_job_rollouts(results, args.shape, args.manifolds, args.output_dir / "rollouts.png")
+    (args.output_dir / "metrics.json").write_text(json.dumps(results, indent=1))
+    table = main_job_table(results, args.manifolds)
+    (args.output_dir / "metrics.md").write_text(table + "\n")
+    print(table)
+    print(
+        f"Wrote {args.output_dir / 'rollouts.png'} and {args.output_dir / 'metrics.json'} in {results['main_job_wall_s']:.0f} s."
+    )

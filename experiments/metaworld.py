@@ -1,0 +1,300 @@
+"""The MetaWorld benchmark: RFMP against LeRobot's diffusion policy (DP) on MetaWorld tasks, from MetaWorld's
+scripted experts, state-based (`scripts/benchmark_metaworld.py`).
+
+Per task: `lerobot-rfmp-record-metaworld` records the expert's successful episodes from seeds 0, 1, ... (DP's copy
+adds `observation.environment_state`: the same episodes), `lerobot-train` trains each policy with its config
+(`configs/rfmp_metaworld.json`, `configs/diffusion_metaworld.json`), `lerobot-eval` evaluates each on the
+`metaworld_state` environment from seeds `EVAL_START_SEED` on, which no recording used (checked), and one process
+times the replanning step (`predict_action_chunk` at batch size 1) of both trained policies side by side on the
+same observation. An interrupted training resumes from its last checkpoint with `lerobot-train --resume=true`; a
+finished step is not redone, so the whole benchmark resumes where it stopped; `--retime` only times the finished
+tasks' replans again (the timing is the most load-sensitive number). `--quick` runs the pipeline on tiny
+budgets: its numbers mean nothing.
+"""
+
+import argparse
+import json
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from experiments.commands import run_command
+from experiments.definitions import CONFIGS_DIR, LABELS, POLICIES, checkpoint_path
+
+EVAL_START_SEED = 100_000
+"""The seed of the first evaluation episode (`lerobot-eval --seed`); the next ones count up."""
+SAMPLING_SETTINGS_FILE = "sampling_settings.json"
+"""Written beside an evaluation's `eval_info.json`: the sampling settings it ran with (`sampling_settings`)."""
+OBS_TYPES = {"rfmp": "state", "diffusion": "environment_state_agent_pos"}
+"""The environment's `obs_type` giving each policy what its dataset gave it."""
+
+
+@dataclass(frozen=True)
+class MetaWorldBudget:
+    """What one task costs.
+
+    Args:
+        demonstrations: Successful expert episodes to record.
+        eval_episodes: `lerobot-eval` episodes per policy.
+        eval_batch_size: Environments `lerobot-eval` steps together.
+        steps: Training steps of every policy; None keeps the configs'.
+        batch_size: Training batch size of every policy; None keeps the configs'.
+        episode_length: Evaluation episode length; None keeps the task's `max_path_length`.
+        timing_repeats: Timed replans per policy.
+    """
+
+    demonstrations: int = 50
+    eval_episodes: int = 50
+    eval_batch_size: int = 10
+    steps: int | None = None
+    batch_size: int | None = None
+    episode_length: int | None = None
+    timing_repeats: int = 50
+
+
+QUICK_BUDGET = MetaWorldBudget(
+    demonstrations=3, eval_episodes=2, eval_batch_size=2, steps=10, batch_size=2, episode_length=40, timing_repeats=3
+)
+
+
+def config_path(policy: str) -> Path:
+    return CONFIGS_DIR / f"{policy}_metaworld.json"
+
+
+def sampling_settings(policy: str) -> dict:
+    """The sampling settings in the policy's config file (RFMP's `SAMPLING_SETTINGS`): a trained policy takes them at
+    any time, so the evaluation and the timing apply the file's, and a changed one is measured without training
+    again. Empty for DP."""
+    from lerobot_rfmp.policy.configuration_rfmp import SAMPLING_SETTINGS
+
+    if policy != "rfmp":
+        return {}
+    settings = json.loads(config_path(policy).read_text())["policy"]
+    return {name: value for name, value in settings.items() if name in SAMPLING_SETTINGS}
+
+
+def _cli_value(value) -> str:
+    """A config value as LeRobot's command line takes it: true, false and null for booleans and None."""
+    return json.dumps(value) if isinstance(value, bool) or value is None else str(value)
+
+
+def record_dataset(task: str, policy: str, budget: MetaWorldBudget, data_dir: Path, logs: Path) -> tuple[str, Path]:
+    """Record the policy's dataset of `task` under `data_dir` unless it is there; its repo id and root."""
+    name = f"metaworld_{task}" + ("_envstate" if policy == "diffusion" else "")
+    root = data_dir / name
+    if not (root / "meta" / "info.json").exists():
+        shutil.rmtree(root, ignore_errors=True)
+        command = ["lerobot-rfmp-record-metaworld", "--task", task, "--episodes", str(budget.demonstrations)]
+        command += ["--root", str(root), "--repo-id", f"local/{name}"]
+        run_command(command + (["--environment-state"] if policy == "diffusion" else []), logs / f"record_{name}.log")
+    return f"local/{name}", root
+
+
+def evaluation_seeds(root: Path, budget: MetaWorldBudget) -> list[int]:
+    """The evaluation's seeds; raises ValueError if the recording at `root` used any of them."""
+    from lerobot_rfmp.metaworld.record import recorded_seeds
+
+    seeds = list(range(EVAL_START_SEED, EVAL_START_SEED + budget.eval_episodes))
+    shared = sorted(set(seeds) & set(recorded_seeds(root)))
+    if shared:
+        raise ValueError(f"The recording at {root} used evaluation seeds: got {shared[:5]}...")
+    return seeds
+
+
+def train(
+    task: str, policy: str, repo_id: str, root: Path, run_dir: Path, budget: MetaWorldBudget, logs: Path
+) -> float:
+    """Train (or resume) the policy's run unless its last checkpoint reached its steps; the training wall time,
+    summed over the sittings that ran."""
+    train_dir, wall_path = run_dir / "train", run_dir / "train_wall_s.json"
+    sittings = json.loads(wall_path.read_text()) if wall_path.exists() else []
+    last = checkpoint_path(run_dir)
+    if last.exists():
+        steps = json.loads((last / "train_config.json").read_text())["steps"]
+        if json.loads((last.parent / "training_state" / "training_step.json").read_text())["step"] >= steps:
+            return sum(sittings)
+        command = ["lerobot-train", f"--config_path={last / 'train_config.json'}", "--resume=true"]
+    else:
+        shutil.rmtree(train_dir, ignore_errors=True)  # a sitting stopped before its first checkpoint
+        command = [
+            "lerobot-train",
+            f"--config_path={config_path(policy)}",
+            f"--dataset.repo_id={repo_id}",
+            f"--dataset.root={root}",
+            f"--output_dir={train_dir}",
+        ]
+        if budget.steps is not None:
+            command += [f"--steps={budget.steps}", f"--save_freq={budget.steps}", f"--log_freq={budget.steps}"]
+        if budget.batch_size is not None:
+            command.append(f"--batch_size={budget.batch_size}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    sittings.append(run_command(command, logs / f"train_{task}_{policy}_sitting{len(sittings)}.log"))
+    wall_path.write_text(json.dumps(sittings))
+    return sum(sittings)
+
+
+def evaluate(task: str, policy: str, seeds: list[int], run_dir: Path, budget: MetaWorldBudget, logs: Path) -> dict:
+    """`lerobot-eval` of the run's checkpoint on the episodes of `seeds` (consecutive), unless done: the success
+    rate, the success and seed of each episode, and the evaluation's wall time."""
+    eval_dir = run_dir / "eval"
+    info_path = eval_dir / "eval_info.json"
+    if not info_path.exists():
+        shutil.rmtree(eval_dir, ignore_errors=True)
+        command = [
+            "lerobot-eval",
+            f"--policy.path={checkpoint_path(run_dir)}",
+            "--policy.device=cpu",
+            "--env.type=metaworld_state",
+            f"--env.task={task}",
+            f"--env.obs_type={OBS_TYPES[policy]}",
+            "--env.render_mode=null",
+            f"--eval.n_episodes={len(seeds)}",
+            f"--eval.batch_size={min(budget.eval_batch_size, len(seeds))}",
+            "--eval.use_async_envs=false",
+            f"--seed={seeds[0]}",
+            f"--output_dir={eval_dir}",
+        ]
+        if budget.episode_length is not None:
+            command.append(f"--env.episode_length={budget.episode_length}")
+        settings = sampling_settings(policy)
+        command += [f"--policy.{name}={_cli_value(value)}" for name, value in settings.items()]
+        run_command(command, logs / f"eval_{task}_{policy}.log")
+        (eval_dir / SAMPLING_SETTINGS_FILE).write_text(json.dumps(settings))
+    settings_path = eval_dir / SAMPLING_SETTINGS_FILE
+    info = json.loads(info_path.read_text())
+    return {
+        # None for an evaluation from before the settings were written down (the checkpoint's own then).
+        "sampling_settings": json.loads(settings_path.read_text()) if settings_path.exists() else None,
+        "pc_success": info["overall"]["pc_success"],
+        "n_episodes": info["overall"]["n_episodes"],
+        "eval_s": info["overall"]["eval_s"],
+        # lerobot-eval seeds episode k with --seed + k.
+        "successes": info["per_task"][0]["metrics"]["successes"],
+        "seeds": seeds,
+    }
+
+
+def time_replans(task: str, checkpoints: dict[str, Path], budget: MetaWorldBudget) -> dict[str, dict]:
+    """Each policy's replanning time at batch size 1, in this one process, on the first observation of the first
+    evaluation episode: the policies in turns (`time_action_chunks_in_turns`, `timing_repeats` rounds), so that a
+    ratio of their times does not move with the machine's load."""
+    from experiments.evaluation import observation_frame
+    from experiments.inference_timing import time_action_chunks_in_turns
+    from experiments.rollouts import load_policy
+    from lerobot_rfmp.envs.metaworld_env import MetaWorldStateEnv
+
+    prepared = {}
+    for policy, checkpoint in checkpoints.items():
+        env = MetaWorldStateEnv(task, obs_type=OBS_TYPES[policy], render_mode=None)
+        observation, _ = env.reset(seed=EVAL_START_SEED)
+        env.close()
+        loaded = load_policy(checkpoint, "cpu", overrides=sampling_settings(policy))
+        prepared[policy] = (loaded.policy, observation_frame(loaded, observation))
+    timings = time_action_chunks_in_turns(prepared, rounds=budget.timing_repeats, warmup=3)
+    return {
+        policy: {
+            **{key: value for key, value in timing.to_dict().items() if key != "times_ms"},
+            "num_parameters": sum(p.numel() for p in prepared[policy][0].parameters() if p.requires_grad),
+        }
+        for policy, timing in timings.items()
+    }
+
+
+def run_task(task: str, policies: list[str], output_dir: Path, budget: MetaWorldBudget) -> dict:
+    """Record, train, evaluate and time both policies on `task` unless its `result.json` exists; the result."""
+    result_path = output_dir / "runs" / task / "result.json"
+    if result_path.exists():
+        return json.loads(result_path.read_text())
+    logs = output_dir / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    result = {"task": task, "budget": asdict(budget), "policies": {}}
+    for policy in policies:
+        run_dir = output_dir / "runs" / task / policy
+        repo_id, root = record_dataset(task, policy, budget, output_dir / "data", logs)
+        seeds = evaluation_seeds(root, budget)
+        train_wall_s = train(task, policy, repo_id, root, run_dir, budget, logs)
+        train_config = json.loads((checkpoint_path(run_dir) / "train_config.json").read_text())
+        result["policies"][policy] = {
+            "train_wall_s": train_wall_s,
+            "train_steps": train_config["steps"],
+            "batch_size": train_config["batch_size"],
+            **evaluate(task, policy, seeds, run_dir, budget, logs),
+        }
+    timings = time_replans(task, {p: checkpoint_path(output_dir / "runs" / task / p) for p in policies}, budget)
+    for policy, timing in timings.items():
+        result["policies"][policy]["replan"] = timing
+    result_path.write_text(json.dumps(result, indent=1))
+    return result
+
+
+def retime_task(task: str, output_dir: Path, budget: MetaWorldBudget) -> dict:
+    """Time the replans of a finished task's policies again (`time_replans`, one process), e.g. once nothing else
+    runs on the machine, and write them into its `result.json` (the earlier timing stays as `replan_before`); the
+    result. Nothing else is redone."""
+    result_path = output_dir / "runs" / task / "result.json"
+    result = json.loads(result_path.read_text())
+    runs = result["policies"]
+    timings = time_replans(task, {p: checkpoint_path(output_dir / "runs" / task / p) for p in runs}, budget)
+    for policy, timing in timings.items():
+        runs[policy].setdefault("replan_before", runs[policy]["replan"])
+        runs[policy]["replan"] = timing
+    result_path.write_text(json.dumps(result, indent=1))
+    return result
+
+
+def markdown_table(results: list[dict]) -> str:
+    """Success, training wall time and replan time per task and policy, and RFMP's replan speed-up over DP."""
+    lines = [
+        "| task | policy | success % (episodes) | training min (steps x batch) | replan ms (median) | DP / RFMP replan |",
+        "|---|---|---|---|---|---|",
+    ]
+    for result in results:
+        runs = result["policies"]
+        for policy, run in runs.items():
+            speedup = ""
+            if policy == "rfmp" and "diffusion" in runs:
+                speedup = f"{runs['diffusion']['replan']['median_ms'] / run['replan']['median_ms']:,.0f}x"
+            lines.append(
+                f"| {result['task']} | {LABELS[policy]} | {run['pc_success']:.0f} ({run['n_episodes']}) | "
+                f"{run['train_wall_s'] / 60:.1f} ({run['train_steps']} x {run['batch_size']}) | "
+                f"{run['replan']['median_ms']:.2f} | {speedup} |"
+            )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    from lerobot_rfmp.metaworld.tasks import MT10_TASKS, check_task
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--output-dir", type=Path, required=True)
+    parser.add_argument("--tasks", nargs="+", default=list(MT10_TASKS), help="MetaWorld tasks (default: MT10's)")
+    parser.add_argument("--policies", nargs="+", choices=POLICIES, default=list(POLICIES))
+    parser.add_argument("--quick", action="store_true", help="tiny budgets: checks the pipeline, numbers mean nothing")
+    parser.add_argument(
+        "--retime", action="store_true", help="only time the replans of the finished tasks again (`retime_task`)"
+    )
+    args = parser.parse_args(argv)
+    try:
+        for task in args.tasks:
+            check_task(task)
+    except ValueError as error:
+        parser.error(str(error))
+    unfinished = [task for task in args.tasks if not (args.output_dir / "runs" / task / "result.json").exists()]
+    if args.retime and unfinished:
+        parser.error(f"--retime times finished tasks only; {unfinished} have no result.json under {args.output_dir}.")
+    budget = QUICK_BUDGET if args.quick else MetaWorldBudget()
+    args.output_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    for k, task in enumerate(args.tasks, 1):
+        print(f"[{k}/{len(args.tasks)}] {task}", flush=True)
+        if args.retime:
+            retime_task(task, args.output_dir, budget)
+        else:
+            run_task(task, args.policies, args.output_dir, budget)
+    # The report covers every finished task under the output directory, also those of earlier invocations.
+    results = [json.loads(p.read_text()) for p in sorted((args.output_dir / "runs").glob("*/result.json"))]
+    table = markdown_table(results)
+    (args.output_dir / "results.json").write_text(json.dumps({"results": results, "quick": args.quick}, indent=1))
+    (args.output_dir / "table.md").write_text(table + "\n")
+    print(f"{table}\n\nWrote {args.output_dir / 'results.json'} and table.md in {time.perf_counter() - start:.0f} s.")

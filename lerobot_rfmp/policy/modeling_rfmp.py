@@ -1,0 +1,868 @@
+"""Riemannian Flow Matching Policy (Braun, Jaquier, Rozo, Asfour: IROS 2024).
+
+The policy class is thin (history, action queue, input checks, EMA); `RFMPModel` owns the loss and the sampling.
+"""
+
+import contextvars
+import copy
+import json
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import torch
+from lerobot.configs import PreTrainedConfig
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.policies.utils import log_model_loading_keys
+from lerobot.utils.constants import ACTION, OBS_STATE
+from safetensors import SafetensorError
+from safetensors.torch import load_file
+from torch import Tensor, nn
+
+from lerobot_rfmp.geometry.action_space import ActionSpace
+from lerobot_rfmp.geometry.chunk_continuation import blend_toward, prefix_weights, smooth_chunk
+from lerobot_rfmp.geometry.manifolds import factor_codes, spec_of_codes
+from lerobot_rfmp.policy.configuration_rfmp import SAMPLING_SETTINGS, RFMPConfig
+from lerobot_rfmp.policy.flow_matching import flow_matching_loss
+from lerobot_rfmp.policy.processor_rfmp import (
+    NORMALIZATION_STATISTICS,
+    check_dataset_statistics,
+    check_finite_statistics,
+)
+from lerobot_rfmp.policy.training_samples import build_training_samples, sample_context_gap
+from lerobot_rfmp.policy.validation import config_errors_logged, lerobot_cli_integer
+from lerobot_rfmp.policy.vector_field import MLPVectorField
+from lerobot_rfmp.policy.vision import ImageEncoder, encoder_autocast_dtype, warn_of_emulated_bfloat16
+
+# Config fields the networks, the base distribution and the history are built from: a built policy refuses changes
+# to them (the sampling settings, `configuration_rfmp.SAMPLING_SETTINGS`, may change).
+STRUCTURAL_SETTINGS = (
+    "input_features",
+    "output_features",
+    "manifold",
+    "horizon",
+    "context_window",
+    "observation_stride",
+    "use_state",
+    "image_feature_dim",
+    "spatial_softmax_num_keypoints",
+    "image_encoder_stages",
+    "resize_shape",
+    "crop_ratio",
+    "use_separate_rgb_encoder_per_camera",
+    "hidden_dim",
+    "num_layers",
+    "euclidean_base_sigma",
+    "sphere_base_sigma",
+)
+# Added to the training generator's seed per process rank (the 64-bit golden ratio): two processes (up to 1024 ranks
+# apart) would share a seed only at updates more than 10^15 apart, so none draws what another one draws.
+_RANK_SEED_STRIDE = 0x9E3779B97F4A7C15
+# Rows between the new chunk's and the left-over's in LeRobot's RTC engine (`predict_action_chunk`).
+RTC_LEFT_OVER_OFFSET = 1
+# The most rows of the old plan that the refit continues under RTC at delays longer than `smoothing_past_steps`.
+RTC_PLAN_POINTS = 2
+# The batch key of LeRobot's frame index (`index`, consecutive within an episode, which LeRobot's processors pass
+# through): where `predict_action_chunk`'s batch holds it, it numbers the observation's control step
+# (`lerobot-rfmp-policy-server` sets it to the step LeRobot's async robot client stamps the observation with).
+FRAME_INDEX = "index"
+# True while `RFMPPolicy.from_pretrained` builds a policy: its weights then come from the checkpoint, so the
+# training-time `pretrained_backbone_weights` file is not read (it need not exist where the checkpoint is loaded).
+_LOADING_CHECKPOINT = contextvars.ContextVar("rfmp_loading_checkpoint", default=False)
+# The buffer of the manifold the weights were trained on (`factor_codes`); checkpoints written before it had none.
+MANIFOLD_BUFFER = "action_manifold"
+# The statistics that LeRobot's normalization modes scale by, one value per dimension of a feature ("count" is not).
+SCALING_STATISTICS = {name for names in NORMALIZATION_STATISTICS.values() for name in names}
+# LeRobot's training commands: `check_before_training` reads their `--steps` (a TrainPipelineConfig field).
+_TRAINING_PROGRAMS = ("lerobot-train", "lerobot_train")
+
+
+class RFMPPolicy(PreTrainedPolicy):
+    """RFMP: receding-horizon action chunks sampled by integrating a flow-matching vector field on a manifold."""
+
+    config_class = RFMPConfig
+    name = "rfmp"
+
+    def __init__(
+        self,
+        config: RFMPConfig,
+        dataset_stats: dict[str, dict[str, Tensor]] | None = None,
+        dataset_meta=None,
+        **kwargs,
+    ):
+        """
+        Args:
+            config: Policy configuration class instance.
+            dataset_stats: The dataset's normalization statistics (LeRobot's factory passes them), checked to be
+                finite for the config's features; the processors normalize with them.
+            dataset_meta: The dataset's metadata (LeRobot's `make_policy` passes it): the manifold comes from its
+                declaration where the config has none, and must agree with it otherwise
+                (`RFMPConfig.resolve_manifold`).
+            **kwargs: Further factory arguments, unused.
+        """
+        _require_rfmp_config(config)
+        config.resolve_manifold(dataset_meta)
+        config.resolve_training_recipe()
+        super().__init__(config)
+        config.validate_features()
+        if dataset_stats is not None:
+            check_dataset_statistics(config, dataset_stats)
+        self.config = config
+        self.model = RFMPModel(config)
+        # The averaged weights are saved with the checkpoint and used for every prediction.
+        self.ema_model = copy.deepcopy(self.model).requires_grad_(False)
+        self.ema_model.config = config  # one config, so that changes of the sampling settings reach the sampler
+        self._built_with = {name: copy.deepcopy(getattr(config, name)) for name in STRUCTURAL_SETTINGS}
+        self._checked_sampling_settings: list | None = None  # the sampling settings' values last checked
+        self.register_buffer(MANIFOLD_BUFFER, factor_codes(config.manifold, self.model.action_dim))
+        self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
+        # Training draws come from a generator seeded by (training_seed, update count, process rank), not from the
+        # global RNG: a resumed run then draws exactly what the uninterrupted one would have (`_training_generator`).
+        self.register_buffer("training_seed", torch.randint(0, 2**62, (), dtype=torch.long))
+        self.reset()
+
+    @classmethod
+    def from_pretrained(
+        cls, pretrained_name_or_path: str | Path, *, config: RFMPConfig | None = None, strict: bool = True, **kwargs
+    ) -> "RFMPPolicy":
+        """LeRobot's loading, with every weight from the checkpoint (see `_LOADING_CHECKPOINT`), checked.
+
+        Raises ValueError naming the file for a `config.json` that does not parse, features that differ from those
+        the checkpoint was trained with (`config` as `lerobot-eval` makes it from an environment), a weights file
+        that does not read, misses tensors or has others (strict: never random weights), tensors of other shapes
+        or with NaN or infinite values, weights trained on another manifold than the config's, and normalization
+        statistics of the processors that are not finite or do not fit the features (`_load_as_safetensor`).
+        strict=False accepts missing and unexpected tensors, as LeRobot's loading does by default.
+        """
+        directory = Path(pretrained_name_or_path)
+        if directory.is_dir():
+            if config is None:
+                config = _read_config(directory, **kwargs)
+            _check_features_as_trained(config, directory)
+        token = _LOADING_CHECKPOINT.set(True)
+        try:
+            return super().from_pretrained(pretrained_name_or_path, config=config, strict=strict, **kwargs)
+        finally:
+            _LOADING_CHECKPOINT.reset(token)
+
+    @classmethod
+    def _load_as_safetensor(cls, model: "RFMPPolicy", model_file: str, map_location: str, strict: bool):
+        """Load the weights of `model_file` into `model` after the checks of `from_pretrained`; LeRobot moves the
+        policy to its device afterwards."""
+        try:
+            tensors = load_file(model_file)
+        except (SafetensorError, OSError) as error:
+            raise ValueError(
+                f"{model_file} cannot be read as a safetensors file ({error}): it is truncated or not the weights "
+                "file that LeRobot wrote. Copy the checkpoint's model.safetensors again."
+            ) from error
+        expected = model.state_dict()
+        missing = [key for key in expected if key not in tensors and key != MANIFOLD_BUFFER]
+        unexpected = [key for key in tensors if key not in expected]
+        if not strict:
+            log_model_loading_keys(missing, unexpected)  # LeRobot's warnings, as without strict loading
+        elif missing or unexpected:
+            raise ValueError(
+                f"{model_file} does not hold the tensors of the RFMP policy its config.json describes: missing "
+                f"{_some(missing)}, unexpected {_some(unexpected)}. A policy would act on random weights where "
+                "tensors are missing: use the complete model.safetensors that was saved with this config.json."
+            )
+        config = model.config
+        for key, tensor in tensors.items():
+            if key in expected and tensor.shape != expected[key].shape:
+                raise ValueError(
+                    f"The tensor '{key}' of {model_file} has shape {tuple(tensor.shape)}; the policy its config.json "
+                    f"describes has {tuple(expected[key].shape)}: the config's features, horizon ({config.horizon}, "
+                    f"chunks of {config.horizon} x {model.model.action_dim} values), hidden_dim or num_layers are "
+                    "not those the weights were trained with. Use the config.json saved with the weights."
+                )
+        nonfinite = [
+            key for key, tensor in tensors.items() if tensor.is_floating_point() and not tensor.isfinite().all()
+        ]
+        if nonfinite:
+            raise ValueError(
+                f"The weights {_some(nonfinite)} of {model_file} hold NaN or infinite values (the training diverged, "
+                "or the file is corrupt): the policy would give NaN actions. Use an earlier checkpoint."
+            )
+        trained_on = tensors.get(MANIFOLD_BUFFER)
+        if trained_on is not None and not torch.equal(trained_on, expected[MANIFOLD_BUFFER].cpu()):
+            raise ValueError(
+                f"The weights of {model_file} were trained on the manifold '{spec_of_codes(trained_on)}', but the "
+                f"config says '{config.manifold}': the policy would sample its actions on the wrong manifold. Put "
+                "the manifold the checkpoint was trained on back into its config.json (or --policy.manifold)."
+            )
+        model.load_state_dict(tensors, strict=False)
+        _check_processor_statistics(config, Path(model_file).parent)
+        return model
+
+    def get_optim_params(self) -> dict:
+        # LeRobot calls this once per training run (fresh or resumed), before the first update, and nowhere else.
+        self.check_before_training()
+        return self.model.parameters()
+
+    def check_before_training(self) -> None:
+        """Fail now, not after training: `lerobot-train --steps` must be at least 1 (LeRobot would end at once and
+        write nothing), and a run that ends in a push needs a well-formed `repo_id` and a Hub token."""
+        from lerobot_rfmp.hub.checks import check_push_settings  # the Hub code only when training
+
+        steps = lerobot_cli_integer(_TRAINING_PROGRAMS, "steps")
+        if steps is not None and steps < 1:
+            raise ValueError(
+                f"lerobot-train's `--steps` is {steps}: the RFMP policy would not be trained at all (LeRobot ends "
+                "the run before the first update and saves no checkpoint). Pass --steps=N with N >= 1."
+            )
+        check_push_settings(self.config)
+
+    def reset(self):
+        """Clear the observation history and the action queue (call at the start of every episode)."""
+        with config_errors_logged("RFMPConfig"):
+            self.config.check_n_action_steps()
+        self._history: deque[Tensor] = deque(maxlen=self.config.context_window + 1)
+        # The frame number of each kept observation: consecutive in `select_action`; `predict_action_chunk`, called
+        # once per replan, takes the batch's control step (`FRAME_INDEX`) or, without one, counts the steps executed
+        # in between under real-time chunking (`_chunk_frame`).
+        self._frames: deque[int] = deque(maxlen=self.config.context_window + 1)
+        self._last_chunk: Tensor | None = None  # the last chunk `predict_action_chunk` returned
+        self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+        # What `select_action` has sent and still plans to send: each new chunk continues them.
+        self._executed: deque[Tensor] = deque(maxlen=max(1, self.config.smoothing_past_steps))
+        self._planned_tail: Tensor | None = None
+        self._episode_noise: Tensor | None = None
+
+    def supports_rtc(self) -> bool:
+        """RFMP continues a left-over chunk on its manifold (`predict_action_chunk`): LeRobot's real-time chunking
+        engine (`lerobot-rollout --inference.type=rtc`) may drive it."""
+        return True
+
+    @torch.no_grad()
+    def update(self):
+        """Move the EMA weights towards the trained ones; LeRobot calls this after every optimizer step."""
+        n = self.ema_updates.item()
+        decay = min(self.config.ema_decay, (1 + n) / (10 + n))
+        for ema, trained in zip(self.ema_model.parameters(), self.model.parameters(), strict=True):
+            ema.lerp_(trained, 1 - decay)
+        self.ema_updates += 1
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        """Flow-matching loss on a training batch.
+
+        batch: {
+            "observation.state": (B, context_window + references_per_sample, state_dim),
+            "observation.state_is_pad": (B, context_window + references_per_sample),
+            "action": (B, references_per_sample + horizon - 1, action_dim),
+            "action_is_pad": (B, references_per_sample + horizon - 1),
+            "observation.image": (B, context_window + references_per_sample, 3, H, W), if the policy sees images,
+        }
+        """
+        self._check_present(batch, (*self.model.observation_keys, ACTION), "batch")
+        for key in (ACTION, *([OBS_STATE] if self.model.uses_state else [])):
+            self._check_on_manifold(key, batch[key])
+        self._check_hemisphere_continuity(batch)
+        for key in self.config.image_features:
+            self._check_image(key, batch[key], leading_dims=2)
+        loss = self.model.compute_loss(batch, generator=self._training_generator(batch[ACTION].device))
+        return loss, {"flow_matching_loss": loss.item()}
+
+    def _training_generator(self, device: torch.device) -> torch.Generator:
+        """The generator of this update's draws, seeded by (training_seed, update count, process rank).
+
+        Under data parallelism (`accelerate launch`) every process holds the same `training_seed` and update count
+        (DDP copies rank 0's buffers), so the rank tells the processes' draws apart; a single process is rank 0.
+        """
+        distributed = torch.distributed.is_available() and torch.distributed.is_initialized()
+        rank = torch.distributed.get_rank() if distributed else 0
+        seed = self.training_seed.item() + 1_000_003 * self.ema_updates.item() + _RANK_SEED_STRIDE * rank
+        return torch.Generator(device=device).manual_seed(seed % 2**63)
+
+    @torch.no_grad()
+    def predict_action_chunk(
+        self,
+        batch: dict[str, Tensor],
+        noise: Tensor | None = None,
+        inference_delay: int = 0,
+        prev_chunk_left_over: Tensor | None = None,
+    ) -> Tensor:
+        """An action chunk (B, horizon, action_dim) for the latest observation, given the kept history, that
+        continues `prev_chunk_left_over` (real-time chunking, as LeRobot's RTC engine calls it).
+
+        inference_delay: The rows of this chunk that are executed before it arrives (LeRobot's engine drops them):
+            rows 1 to `inference_delay` - 1 are the left-over's, the later ones move toward it by
+            `continuation_schedule` (`_continue_chunk`).
+        prev_chunk_left_over: The previous chunk's actions not yet executed, in the policy's normalized action
+            space, (steps, action_dim) or (B, steps, action_dim), as LeRobot's RTC engine passes them: row i is
+            planned for the step of row i + 1 of the new chunk (`RTC_LEFT_OVER_OFFSET`), whose row 0 is the
+            observation's own step, executed already. Trailing all-zero rows are padding (LeRobot pads to the
+            execution horizon) and rows past the horizon are not used.
+
+        batch may hold the observation's control step as `"index"` (`FRAME_INDEX`, one integer for every row): the
+        kept observations are then numbered by it, so that the context gap counts control steps however many of
+        them pass between calls (LeRobot's async policy server calls once per received chunk request).
+        """
+        left_over = self._checked_left_over(prev_chunk_left_over, self._batch_size(batch), inference_delay)
+        self._observe(batch, frame=self._chunk_frame(batch, left_over))
+        chunk = self._predict_from_history(noise)
+        if left_over is None:
+            executed = self._start_of_motion(batch) if self._last_chunk is None else []
+        else:
+            # LeRobot's engine takes the left-over after the step of the observation has sent its action: row i of
+            # the left-over is planned for the step of row i + 1 of the new chunk. Row 0, that step's own, is
+            # executed already (the engine drops at least one row of every chunk but the first): it is the last
+            # chunk's row sent before the left-over when this policy made that chunk, else the new row is kept.
+            sent = self._rows_sent_before(left_over)
+            executed = list(sent[:, :-1].unbind(1))
+            first_row = sent[:, -1:] if sent.shape[1] else chunk[:, :RTC_LEFT_OVER_OFFSET]
+            left_over = torch.cat([first_row, left_over], dim=1)[:, : chunk.shape[1]]
+        self._last_chunk = self._checked_chunk(self._continue_chunk(chunk, left_over, inference_delay, executed))
+        return self._last_chunk
+
+    def _chunk_frame(self, batch: dict[str, Tensor], left_over: Tensor | None) -> int:
+        """The frame number of the observation `predict_action_chunk` is given: the batch's `FRAME_INDEX` where it
+        has one, else the last kept frame's plus `_steps_since_last_chunk` (0 for the first observation)."""
+        if FRAME_INDEX not in batch:
+            return self._frames[-1] + self._steps_since_last_chunk(left_over) if self._frames else 0
+        index = torch.as_tensor(batch[FRAME_INDEX]).flatten()
+        integer = not (index.dtype.is_floating_point or index.dtype.is_complex or index.dtype == torch.bool)
+        if not len(index) or not integer or (index != index[0]).any():
+            raise ValueError(
+                f"'{FRAME_INDEX}' must hold the observation's control step, one integer shared by every row of the "
+                f"batch (its environments step together). Got {batch[FRAME_INDEX]!r}."
+            )
+        frame = int(index[0])
+        if self._frames and frame < self._frames[-1]:
+            raise ValueError(
+                f"'{FRAME_INDEX}' went back from control step {self._frames[-1]} to {frame} without reset(): call "
+                "reset() at the start of every episode."
+            )
+        return frame
+
+    def _steps_since_last_chunk(self, left_over: Tensor | None) -> int:
+        """Steps from the observation of the last chunk to this one: the rows of that chunk no longer left over
+        (LeRobot's RTC engine passes the rest), less the step being executed; 1 without a left-over (consecutive
+        calls, as `select_action` makes them)."""
+        if left_over is None or self._last_chunk is None:
+            return 1
+        return max(0, self._last_chunk.shape[1] - left_over.shape[1] - RTC_LEFT_OVER_OFFSET)
+
+    def _rows_sent_before(self, left_over: Tensor) -> Tensor:
+        """The rows of the last chunk this policy returned that were sent before `left_over` (B, L, D), the rest
+        of it, oldest first: (B, n, D); none (n = 0) if `left_over` is not the end of that chunk."""
+        last = self._last_chunk
+        sent = 0 if last is None or last.shape[0] != left_over.shape[0] else last.shape[1] - left_over.shape[1]
+        if sent < 1 or not torch.allclose(last[:, sent:], left_over, atol=1e-6, rtol=0):
+            return left_over[:, :0]
+        return last[:, :sent]
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """The next action (B, action_dim); replans every `n_action_steps` calls.
+
+        batch: {"observation.state": (B, state_dim), and/or "observation.image": (B, 3, H, W)}, one frame per
+        call, the same environments in every call until `reset()`. Each frame is encoded once and kept.
+        """
+        self._observe(batch)
+        if not self._action_queue:
+            if self.config.n_action_steps != self._action_queue.maxlen:
+                with config_errors_logged("RFMPConfig"):
+                    self.config.check_n_action_steps()
+                    raise ValueError(
+                        f"`n_action_steps` changed from {self._action_queue.maxlen} to {self.config.n_action_steps} "
+                        "within an episode: call reset() first, the action queue is made there."
+                    )
+            chunk = self._predict_from_history(noise)
+            executed = list(self._executed) or self._start_of_motion(batch)
+            chunk = self._checked_chunk(self._continue_chunk(chunk, self._planned_tail, 0, executed))
+            self._action_queue.extend(chunk[:, : self.config.n_action_steps].transpose(0, 1))
+            self._planned_tail = chunk[:, self.config.n_action_steps :]
+        action = self._action_queue.popleft()
+        self._executed.append(action)
+        return action
+
+    def _start_of_motion(self, batch: dict[str, Tensor]) -> list[Tensor]:
+        """What the first chunk of an episode continues: the observed state (B, D) with `start_from_state`, as the
+        last executed action; nothing otherwise."""
+        if not self.config.start_from_state:
+            return []
+        if OBS_STATE not in batch:
+            raise ValueError(
+                f"`start_from_state` continues the first chunk from '{OBS_STATE}', which the observation lacks (keys "
+                f"{sorted(batch)}): give the policy the state (the LASA environment's --env.obs_type=pixels_agent_pos) "
+                "or pass --policy.start_from_state=false."
+            )
+        return [self._as_model_input(OBS_STATE, batch[OBS_STATE])]
+
+    def _continue_chunk(self, chunk: Tensor, left_over: Tensor | None, delay: int, executed: list[Tensor]) -> Tensor:
+        """The new chunk (B, horizon, D) continuing the previous plan, on the manifold (`chunk_continuation`).
+
+        Its first rows move along their geodesics toward the left-over's (B, L, D) by the soft mask of
+        `continuation_schedule` (rows before `delay` become the left-over's); then the chunk is refitted by a
+        polynomial of `smoothing_degree`, with the jerk penalty of `smoothing_jerk_weight`, through the last
+        `smoothing_past_steps` of the motion executed so far: the `executed` actions (each (B, D), oldest first)
+        followed by the left-over's first `delay` rows, in the tangent space at the last of those.
+        """
+        cfg = self.config
+        manifold = self.model.action_space.manifold
+        pinned = min(delay, left_over.shape[1]) if left_over is not None else 0  # rows executed during inference
+        if left_over is not None and left_over.shape[1]:
+            rows = left_over.shape[1]
+            weights = prefix_weights(delay, rows, rows, cfg.continuation_schedule)
+            chunk = torch.cat([blend_toward(manifold, chunk[:, :rows], left_over, weights), chunk[:, rows:]], dim=1)
+        if cfg.smoothing_degree is not None:
+            # The actions executed last: those sent before this chunk and, under RTC, the left-over's rows executed
+            # while it is computed. Only the last `smoothing_past_steps`: more would leave the fit no freedom to
+            # follow the new chunk (a cubic through four pinned rows is their extrapolation).
+            past_steps, jerk_weight = cfg.smoothing_past_steps, cfg.smoothing_jerk_weight
+            if delay > past_steps:
+                # Under RTC with a delay this long the known points are the old plan, planned before the last
+                # observation's effect: a fit through more of it than RTC_PLAN_POINTS followed the old plan's
+                # extrapolation and diverged (measured through lerobot-rollout and `experiments.rtc_emulation`).
+                past_steps = min(past_steps, RTC_PLAN_POINTS)
+                if pinned == (left_over.shape[1] if left_over is not None else 0):
+                    # The delay covers the whole left-over: with the jerk penalty too the fit diverged (8-action
+                    # chunks at a delay of 4 with a queue threshold of 4, 16-action ones at 9 with 8). While
+                    # left-over rows remain beyond the delay the penalty is stable and keeps the switch smooth
+                    # (16-action chunks at delays of 4 to 8): without it each switch kinked the motion.
+                    jerk_weight = 0.0
+            past = [*executed, *(left_over[:, :pinned].unbind(1) if pinned else ())]
+            past = past[-past_steps:] if past_steps else []
+            known = torch.stack(past, dim=1) if past else chunk[:, :0]
+            steps = torch.arange(pinned + 1 - len(past), pinned + 1)  # row i of the chunk is step i + 1
+            anchor = known[:, -1] if past else chunk[:, 0]
+            weights = torch.full(steps.shape, cfg.smoothing_past_weight)
+            # The rows executed during inference are known: the fit follows the new rows after them.
+            chunk = smooth_chunk(
+                manifold, chunk, anchor, known, steps, weights, cfg.smoothing_degree, pinned, jerk_weight
+            )
+        if pinned:
+            chunk = torch.cat([left_over[:, :pinned], chunk[:, pinned:]], dim=1)
+        return chunk
+
+    def _checked_chunk(self, chunk: Tensor) -> Tensor:
+        """The chunk the policy returns, after checking that it is finite and on the manifold (once per chunk)."""
+        ok, reason = self.model.action_space.check_point(chunk, self.config.manifold_atol)
+        if not ok:
+            raise RuntimeError(
+                f"The action chunk the policy computed is not on its manifold '{self.config.manifold}': {reason}. "
+                "Its inputs were checked, so the likely cause is the policy itself: weights or normalization "
+                "statistics with NaN or infinite values (a diverged training, or a dataset with non-finite frames), "
+                "or a `noise` base sample far off the base distribution."
+            )
+        return chunk
+
+    def _checked_left_over(self, left_over: Tensor | None, batch_size: int, delay: int) -> Tensor | None:
+        """The left-over chunk as (B, L, D) on the policy's device, without LeRobot's zero padding and cut to the
+        horizon; raises ValueError for a bad delay, shape, or rows off the manifold. A delay past the left-over's
+        end pins only the rows it has."""
+        horizon, action_dim = self.config.horizon, self.model.action_dim
+        if isinstance(delay, bool) or not isinstance(delay, int | np.integer) or not 0 <= delay <= horizon:
+            raise ValueError(
+                f"`inference_delay` must be an integer from 0 to the chunk's horizon {horizon}: the chunk holds "
+                f"{horizon} actions. Got {delay!r}."
+            )
+        if left_over is None:  # nothing to continue: the first chunk, or the queue ran empty
+            return None
+        left_over = torch.as_tensor(left_over).to(device=self.ema_updates.device, dtype=torch.float32)
+        if left_over.ndim == 2:
+            left_over = left_over.unsqueeze(0).expand(batch_size, -1, -1)
+        if left_over.ndim != 3 or left_over.shape[0] != batch_size or left_over.shape[-1] != action_dim:
+            raise ValueError(
+                f"`prev_chunk_left_over` must have shape (steps, {action_dim}) or ({batch_size}, steps, "
+                f"{action_dim}). Got {tuple(left_over.shape)}."
+            )
+        real = (left_over != 0).any(dim=-1).any(dim=0).nonzero()
+        left_over = left_over[:, : int(real[-1]) + 1 if len(real) else 0][:, :horizon]
+        self._check_on_manifold("prev_chunk_left_over", left_over)
+        return left_over
+
+    def _batch_size(self, batch: dict[str, Tensor]) -> int:
+        self._check_present(batch, self.model.observation_keys, "observation")
+        return self._as_model_input(self.model.observation_keys[0], batch[self.model.observation_keys[0]]).shape[0]
+
+    def _observe(self, batch: dict[str, Tensor], frame: int | None = None) -> None:
+        """Encode and keep the observation as frame number `frame`, by default the one after the last kept frame
+        (0 for the first); the last kept frame's own number replaces it (the same frame observed again)."""
+        self._check_present(batch, self.model.observation_keys, "observation")
+        batch = {key: self._as_model_input(key, batch[key]) for key in self.model.observation_keys}
+        if self.model.uses_state:
+            state = batch[OBS_STATE]
+            expected = self.config.robot_state_feature.shape[0]
+            if state.ndim != 2 or state.shape[-1] != expected:
+                raise ValueError(f"'{OBS_STATE}' must have shape (batch, {expected}). Got {tuple(state.shape)}.")
+            self._check_on_manifold(OBS_STATE, state)
+        for key in self.config.image_features:
+            self._check_image(key, batch[key], leading_dims=1)
+        batch_size = batch[self.model.observation_keys[0]].shape[0]
+        if self._history and self._history[-1].shape[0] != batch_size:
+            raise ValueError(
+                f"The batch size changed from {self._history[-1].shape[0]} to {batch_size} without reset()."
+            )
+        features = self.ema_model.encode_observations(batch)
+        if frame is None:
+            frame = self._frames[-1] + 1 if self._frames else 0
+        if self._frames and frame == self._frames[-1]:
+            self._history[-1] = features
+            return
+        self._frames.append(frame)
+        self._history.append(features)
+
+    def _as_model_input(self, key: str, value) -> Tensor:
+        """An observation as a float32 tensor on the policy's device with a batch dimension: NumPy arrays, other
+        real dtypes and a single unbatched frame (as LeRobot's preprocessor would batch it) are accepted."""
+        if not isinstance(value, Tensor | np.ndarray):
+            raise TypeError(f"'{key}' must be a torch tensor or a NumPy array. Got {type(value).__name__}.")
+        value = torch.as_tensor(value)
+        if value.is_complex() or value.dtype == torch.bool:
+            raise ValueError(f"'{key}' must hold real numbers. Got dtype {value.dtype}.")
+        frame_dims = 1 if key == OBS_STATE else 3
+        if value.ndim == frame_dims:
+            value = value.unsqueeze(0)
+        if value.ndim > 0 and value.shape[0] == 0:
+            raise ValueError(f"'{key}' holds an empty batch: pass at least one observation.")
+        return value.to(device=self.ema_updates.device, dtype=torch.float32)
+
+    def _check_config_unchanged(self) -> None:
+        """Sampling settings may change between calls; what the networks were built with may not."""
+        changed = [name for name, value in self._built_with.items() if getattr(self.config, name) != value]
+        if changed:
+            raise ValueError(
+                f"{changed} of the policy's config changed after the policy was built, which its networks cannot "
+                "follow: build a new policy with the new config. Settings that may change at any time: "
+                f"{', '.join(SAMPLING_SETTINGS)}; n_action_steps from the next reset()."
+            )
+        # Checked again only when they changed: at batch size 1 the check costs a tenth of a replan.
+        sampling = [getattr(self.config, name) for name in SAMPLING_SETTINGS]
+        if sampling != self._checked_sampling_settings:
+            with config_errors_logged("RFMPConfig"):
+                self.config.check_sampling_settings()
+            self._checked_sampling_settings = copy.deepcopy(sampling)
+
+    def _predict_from_history(self, noise: Tensor | None) -> Tensor:
+        self._check_config_unchanged()
+        history = torch.stack(list(self._history), dim=1)  # (B, n, F)
+        reference = history[:, -1]
+        batch_size = history.shape[0]
+        frames = list(self._frames)
+        # Gaps on the training windows' grid of `observation_stride` frames. Every row has the same history: one
+        # integer limit for the whole batch.
+        stride = self.config.observation_stride
+        drawn = stride * sample_context_gap(
+            (frames[-1] - frames[0]) // stride, self.config.context_window // stride, size=(batch_size,)
+        )
+        # The kept observation nearest to the drawn gap back (exactly there when every frame is kept), and its gap;
+        # worked out in Python: at batch size 1 every tensor operation costs microseconds, whatever its size.
+        index = [min(range(len(frames)), key=lambda i: abs(frames[i] - (frames[-1] - g))) for g in drawn.tolist()]
+        gap = torch.tensor([frames[-1] - frames[i] for i in index], device=history.device)
+        context = history[torch.arange(batch_size, device=history.device), index]
+        if noise is not None:
+            self._check_noise(noise, batch_size)
+        elif self.config.episode_base_sample:
+            if self._episode_noise is None or self._episode_noise.shape[0] != batch_size:
+                self._episode_noise = self.ema_model.sample_base(batch_size, reference)
+            noise = self._episode_noise
+        # Under mixed precision only the image encoder runs in the lower precision, never the solve.
+        with torch.autocast(history.device.type, enabled=False):
+            return self.ema_model.generate_actions(reference, context, gap, noise=noise)
+
+    def _check_noise(self, noise, batch_size: int) -> None:
+        """A given base sample must be a tensor (B, action_dim) on the manifold, finite."""
+        shape = (batch_size, self.model.action_dim)
+        if not isinstance(noise, Tensor) or tuple(noise.shape) != shape:
+            got = tuple(noise.shape) if isinstance(noise, Tensor) else type(noise).__name__
+            raise ValueError(f"`noise` must be a tensor of shape {shape}, a base sample per batch row. Got {got}.")
+        self._check_on_manifold("noise", noise)
+
+    @staticmethod
+    def _check_present(batch: dict[str, Tensor], keys, what: str) -> None:
+        for key in keys:
+            if key not in batch:
+                raise ValueError(f"The {what} has no '{key}' feature, which RFMP needs. Got keys {sorted(batch)}.")
+
+    def _check_image(self, key: str, value: Tensor, leading_dims: int) -> None:
+        expected = tuple(self.config.image_features[key].shape)
+        if value.ndim != leading_dims + 3 or tuple(value.shape[-3:]) != expected:
+            dims = "(batch, " + ("time, " if leading_dims == 2 else "") + ", ".join(map(str, expected)) + ")"
+            raise ValueError(f"'{key}' must have shape {dims}. Got {tuple(value.shape)}.")
+        if not torch.isfinite(value).all():
+            raise ValueError(f"'{key}' contains NaN or infinite values.")
+
+    def _check_on_manifold(self, key: str, value: Tensor) -> None:
+        ok, reason = self.model.action_space.check_point(value, self.config.manifold_atol)
+        if not ok:
+            raise ValueError(f"'{key}' is not on the manifold '{self.config.manifold}': {reason}.")
+
+    def _check_hemisphere_continuity(self, batch: dict[str, Tensor]) -> None:
+        """Refuse training windows whose unit quaternions change sign from one frame to the next.
+
+        The action window holds consecutive frames; the state window is checked where its frames are consecutive
+        too (`observation_stride` 1: farther apart, a large rotation may give a negative dot product).
+        """
+        action_space = self.model.action_space
+        if not action_space.quaternion_slices:
+            return
+        keys = [ACTION] + ([OBS_STATE] if self.model.uses_state and self.config.observation_stride == 1 else [])
+        for key in keys:
+            flips = action_space.hemisphere_flips(batch[key], batch[f"{key}_is_pad"])
+            if flips.any():
+                row = int(flips.nonzero()[0, 0])
+                episodes = batch.get("episode_index")
+                where = f"episode {int(episodes.flatten()[row])}" if episodes is not None else f"batch row {row}"
+                raise ValueError(
+                    f"The unit quaternions of '{key}' change sign between consecutive frames in {where} (dot product "
+                    "< 0): q and -q are the same orientation, but the flow would learn a half turn of S^3 there. "
+                    "Choose each quaternion's hemisphere continuously in the data: negate q_k where its dot product "
+                    "with q_{k-1} is negative (`lerobot_rfmp.geometry.quaternions.continuous_hemisphere`)."
+                )
+
+    def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):
+        """The Hub model card of this policy (`lerobot_rfmp.hub.model_card`); LeRobot's push calls it."""
+        from lerobot_rfmp.hub.model_card import policy_model_card  # the Hub code only when pushing
+
+        return policy_model_card(self, dataset_repo_id, license, tags, cfg=cfg, dataset_meta=dataset_meta)
+
+
+def _require_rfmp_config(config) -> None:
+    """Raise TypeError with the way out if `config` is not an RFMPConfig (a checkpoint of another policy type).
+
+    `RFMPPolicy.from_pretrained` builds the policy from whatever config the checkpoint's `config.json` names.
+    """
+    if not isinstance(config, RFMPConfig):
+        policy_type = getattr(config, "type", type(config).__name__)
+        raise TypeError(
+            f"This checkpoint holds a '{policy_type}' policy ({type(config).__name__}), not an RFMP one "
+            f"(type 'rfmp'). Load it with its own class: "
+            f"`lerobot.policies.factory.get_policy_class('{policy_type}').from_pretrained(...)`, or let "
+            "`lerobot-eval --policy.path=...` pick the class from config.json."
+        )
+
+
+def _some(keys: list[str], shown: int = 4) -> str:
+    """The first `shown` of `keys` and how many there are, for a message."""
+    if not keys:
+        return "none"
+    return f"{keys[:shown]}" + (f" and {len(keys) - shown} more" if len(keys) > shown else "")
+
+
+def _read_config(directory: Path, **kwargs) -> PreTrainedConfig:
+    """The config of the checkpoint in `directory`; a ValueError names its config.json where it does not parse."""
+    config_file = directory / "config.json"
+    hub_kwargs = {k: kwargs[k] for k in ("force_download", "local_files_only", "revision") if k in kwargs}
+    try:
+        return PreTrainedConfig.from_pretrained(directory, **hub_kwargs)
+    except FileNotFoundError:
+        raise
+    except Exception as error:  # draccus and json raise many types; every one means the file is unusable
+        raise ValueError(
+            f"{config_file} is not a valid policy config ({type(error).__name__}: {error}). Use the config.json "
+            "that was saved with the checkpoint."
+        ) from error
+
+
+def _check_features_as_trained(config: RFMPConfig, directory: Path) -> None:
+    """Raise ValueError when `config` (made from an environment or a dataset, as `lerobot-eval` and `make_policy`
+    do) gives a feature another shape than the checkpoint's `config.json`."""
+    if not (directory / "config.json").is_file():
+        return  # LeRobot's loading names what is missing
+    saved = json.loads((directory / "config.json").read_text())
+    features = {**config.input_features, **config.output_features}
+    for key, feature in {**saved.get("input_features", {}), **saved.get("output_features", {})}.items():
+        if key in features and tuple(features[key].shape) != tuple(feature["shape"]):
+            raise ValueError(
+                f"The checkpoint {directory} was trained with '{key}' of shape {tuple(feature['shape'])} on the "
+                f"manifold '{saved.get('manifold')}' (its config.json), but the environment or dataset it is used "
+                f"with gives {tuple(features[key].shape)}: use it where its features are (for the LASA environment, "
+                "the --env.manifold it was trained on)."
+            )
+
+
+def _check_processor_statistics(config: RFMPConfig, directory: Path) -> None:
+    """The normalization statistics saved beside the weights (LeRobot's processor state files, `*.safetensors`)
+    must be finite and fit the config's state and action; raises ValueError naming the file and the statistic."""
+    for path in sorted(directory.glob("*processor*.safetensors")):
+        try:
+            flat = load_file(path)
+        except (SafetensorError, OSError) as error:
+            raise ValueError(f"{path} cannot be read as a safetensors file ({error}): it is truncated.") from error
+        stats: dict[str, dict[str, Tensor]] = {}
+        for name, value in flat.items():
+            key, _, statistic = name.rpartition(".")
+            stats.setdefault(key, {})[statistic] = value
+        check_finite_statistics(stats, str(path))
+        for key, feature in (("observation.state", config.robot_state_feature), (ACTION, config.action_feature)):
+            for statistic, value in stats.get(key, {}).items():
+                scales = statistic in SCALING_STATISTICS
+                if feature is not None and scales and tuple(value.shape) != tuple(feature.shape):
+                    raise ValueError(
+                        f"The normalization statistic '{key}.{statistic}' in {path} has shape {tuple(value.shape)}, "
+                        f"but the config's '{key}' has {tuple(feature.shape)}: the processors are not this "
+                        "policy's. Use the files saved with the checkpoint."
+                    )
+
+
+class RFMPModel(nn.Module):
+    """The vector field with the flow-matching loss and the ODE sampler."""
+
+    def __init__(self, config: RFMPConfig):
+        super().__init__()
+        self.config = config
+        self.action_dim = config.action_feature.shape[0]
+        self.action_space = ActionSpace.from_config(config)  # the states live on the same manifold
+        # A frame's features: the image features of each camera, then the state when it is used.
+        self.uses_state = config.robot_state_feature is not None and (config.use_state or not config.image_features)
+        self.image_keys = list(config.image_features)
+        self.observation_keys = self.image_keys + ([OBS_STATE] if self.uses_state else [])
+        self.image_encoder = None  # one encoder shared by every camera
+        self.camera_encoders = None  # or one per camera (`use_separate_rgb_encoder_per_camera`)
+        if self.image_keys:
+            encoders = [
+                ImageEncoder(
+                    tuple(config.image_features[self.image_keys[0]].shape),
+                    config.spatial_softmax_num_keypoints,
+                    config.image_feature_dim,
+                    stages=config.image_encoder_stages,
+                    pretrained_weights=None if _LOADING_CHECKPOINT.get() else config.pretrained_backbone_weights,
+                    resize_shape=config.resize_shape,
+                    crop_ratio=config.crop_ratio,
+                    crop_is_random=config.crop_is_random,
+                )
+                for _ in (self.image_keys if config.use_separate_rgb_encoder_per_camera else self.image_keys[:1])
+            ]
+            if config.use_separate_rgb_encoder_per_camera:
+                self.camera_encoders = nn.ModuleList(encoders)
+            else:
+                self.image_encoder = encoders[0]
+            warn_of_emulated_bfloat16(config.use_amp, config.device)
+        self.feature_dim = len(self.image_keys) * config.image_feature_dim + (
+            config.robot_state_feature.shape[0] if self.uses_state else 0
+        )
+        self.vector_field = MLPVectorField(
+            state_dim=config.horizon * self.action_dim,
+            condition_dim=2 * self.feature_dim + 1,
+            hidden_dim=config.hidden_dim,
+            num_layers=config.num_layers,
+        )
+
+    def encode_observations(
+        self,
+        frames: dict[str, Tensor],
+        perturb: bool = False,
+        generator: torch.Generator | None = None,
+        images_encoded: bool = False,
+    ) -> Tensor:
+        """Features (..., F) of frames given as {key: (..., *feature_shape)}; `perturb` adds the state noise.
+
+        images_encoded: the image entries already hold their `image_encoder` features (..., image_feature_dim).
+        """
+        parts = [
+            frames[key] if images_encoded else self.encode_images(key, frames[key], generator)
+            for key in self.image_keys
+        ]
+        if self.uses_state:
+            parts.append(self.perturb_states(frames[OBS_STATE], generator) if perturb else frames[OBS_STATE])
+        if len(parts) == 1:
+            return parts[0]
+        leading = torch.broadcast_shapes(*(part.shape[:-1] for part in parts))
+        return torch.cat([part.expand(*leading, part.shape[-1]) for part in parts], dim=-1)
+
+    def encode_images(self, key: str, images: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """Features (..., image_feature_dim) of one camera's frames (..., 3, H, W), by its encoder."""
+        encoder = (
+            self.image_encoder if self.camera_encoders is None else self.camera_encoders[self.image_keys.index(key)]
+        )
+        dtype = encoder_autocast_dtype(self.config.image_encoder_dtype, images.device)
+        if dtype is None:
+            return encoder(images, generator)
+        # The trunk in bfloat16; the encoder's keypoints and head leave autocast themselves (`ImageEncoder.forward`).
+        with torch.autocast(images.device.type, dtype=dtype):
+            return encoder(images, generator)
+
+    def perturb_states(self, states: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """Observed states moved by `state_noise_std` along the manifold, so the policy learns to steer back."""
+        if self.config.state_noise_std == 0:
+            return states
+        noise = torch.randn(states.shape, device=states.device, dtype=states.dtype, generator=generator)
+        manifold = self.action_space.manifold
+        noise = manifold.proju(states, self.config.state_noise_std * noise)
+        return manifold.expmap(states, noise)
+
+    def embed_observation_vector(self, reference: Tensor, context: Tensor, gap: Tensor) -> Tensor:
+        """The observation vector o = [reference, context, gap / context_window] through the field's first layer."""
+        gap_feature = (gap.float() / self.config.context_window).unsqueeze(-1)
+        return self.vector_field.embed_condition(torch.cat([reference, context, gap_feature], dim=-1))
+
+    def velocity(self, x: Tensor, t: Tensor, observation_embedding: Tensor) -> Tensor:
+        """The field at chunks x (N, horizon, D) and times t (N,), projected onto the tangent space at x."""
+        raw = self.vector_field(x.flatten(1), t.unsqueeze(-1), observation_embedding).view_as(x)
+        return self.action_space.manifold.proju(x, raw)
+
+    def encodes_whole_window(self, window_length: int) -> bool:
+        """Whether training encodes all `window_length` frames of a window rather than only those in use."""
+        frames_in_use = self.config.references_per_sample * (1 + self.config.samples_per_reference)
+        return bool(self.image_keys) and window_length < frames_in_use
+
+    def compute_loss(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> Tensor:
+        """Riemannian CFM loss on the samples of a batch of windows (`training_samples`), averaged over the valid
+        (reference, draw, chunk step) entries. Draws, in this order: the context gaps, the state noise of the context
+        and then of the reference observations, the base samples and the flow times."""
+        # The encoder sees each image once: the frames in use (a reference and a context frame per draw) or, when
+        # they outnumber the window's frames (many references per window), every frame of the window.
+        images_encoded = self.encodes_whole_window(batch[f"{self.observation_keys[0]}_is_pad"].shape[1])
+        samples = build_training_samples(
+            batch,
+            self.config,
+            self.observation_keys,
+            generator,
+            (lambda key, images: self.encode_images(key, images, generator)) if images_encoded else None,
+        )
+        # Each draw gets its own state noise.
+        context = self.encode_observations(
+            samples.context, perturb=True, generator=generator, images_encoded=images_encoded
+        )  # (B, R, K, F)
+        reference = self.encode_observations(
+            samples.reference, perturb=True, generator=generator, images_encoded=images_encoded
+        ).expand_as(context)
+        num_samples = samples.gap.shape[0]
+        # Mixed precision is for the image encoder: the flow on the manifold stays in float32.
+        with torch.autocast(samples.gap.device.type, enabled=False):
+            embedding = self.embed_observation_vector(
+                reference.reshape(num_samples, -1), context.reshape(num_samples, -1), samples.gap
+            )
+            return flow_matching_loss(
+                lambda xt, t: self.velocity(xt, t, embedding),
+                self.action_space,
+                samples.target,
+                samples.mask,
+                generator,
+            )
+
+    def sample_base(self, batch_size: int, like: Tensor) -> Tensor:
+        """Base samples (batch_size, action_dim) at the sampling temperature, on the device and dtype of `like`."""
+        return self.action_space.base_distribution.sample(
+            (batch_size,), temperature=self.config.sampling_temperature, device=like.device, dtype=like.dtype
+        )
+
+    def generate_actions(
+        self,
+        reference: Tensor,
+        context: Tensor,
+        gap: Tensor,
+        noise: Tensor | None = None,
+        return_trajectory: bool = False,
+    ) -> Tensor:
+        """Integrate the field from a base sample to an action chunk (B, horizon, action_dim).
+
+        noise: an optional base sample (B, action_dim) on the manifold, copied into every slot of the chunk.
+        return_trajectory: return the chunks at every solver step, (ode_steps + 1, B, horizon, action_dim), from the
+            base sample to the actions (fixed-step solvers only): the learned flow, as drawn in the paper's Fig. 1.
+        """
+        cfg = self.config
+        batch_size = reference.shape[0]
+        if noise is None:
+            noise = self.sample_base(batch_size, reference)
+        x0 = noise.repeat(1, cfg.horizon).view(batch_size, cfg.horizon, -1)
+        embedding = self.embed_observation_vector(reference, context, gap)
+        # The solver hands its time grid to the field, which prepares its time-dependent terms for it.
+        return self.action_space.sample_flow(
+            lambda times: self.vector_field.condition_on(embedding, times),
+            x0,
+            cfg,
+            return_trajectory,
+        )
