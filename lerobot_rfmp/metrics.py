@@ -7,18 +7,24 @@ squares, with the quaternion factor's distance sign-invariant (see `pointwise_di
 """
 
 import numpy as np
+import torch
 from dtaidistance import dtw_ndim
 
+from lerobot_rfmp.geometry.manifolds import Factor, factor_slices, unit_norm_deviation
 from lerobot_rfmp.geometry.quaternions import continuous_hemisphere, quaternion_distance
+from lerobot_rfmp.lasa.data import ALL_MANIFOLDS, MANIFOLD_SPECS
 
-MANIFOLDS = ("euclidean", "sphere", "orientation", "pose")
+MANIFOLDS = ALL_MANIFOLDS
 
-# The factors of the product variants, (kind, slice of the last dimension): "euclidean" factors are min-max
-# normalized like R^2, "quaternion" factors are unit quaternions compared up to sign.
-_PRODUCT_FACTORS = {
-    "orientation": (("quaternion", slice(0, 4)),),
-    "pose": (("euclidean", slice(0, 3)), ("quaternion", slice(3, 7)), ("euclidean", slice(7, 8))),
-}
+
+def _factors(manifold: str, dim: int) -> tuple[Factor, ...]:
+    """The factors of a variant's policy manifold (`MANIFOLD_SPECS`) on points of dimension `dim`: Euclidean
+    factors are min-max normalized, sphere factors are unit vectors, quaternion factors are compared up to sign."""
+    return factor_slices(MANIFOLD_SPECS[manifold], dim)
+
+
+def _has_quaternions(manifold: str, dim: int) -> bool:
+    return any(factor.holds_quaternions for factor in _factors(manifold, dim))
 
 
 def dtw_distance(a: np.ndarray, b: np.ndarray, manifold: str = "euclidean") -> float:
@@ -30,7 +36,7 @@ def dtw_distance(a: np.ndarray, b: np.ndarray, manifold: str = "euclidean") -> f
     the path, so it grows with the number of points: compare trajectories sampled alike.
     """
     _check_manifold(manifold)
-    if manifold in _PRODUCT_FACTORS:
+    if _has_quaternions(manifold, np.shape(a)[-1]):
         a, b = _as_points(a, "a"), _as_points(b, "b")
         return float(np.sqrt(_warped_cost(_squared_distances(a[:, None], b[None], manifold))))
     # The C implementation is far faster than the pure Python default; it needs writable float64 copies.
@@ -55,8 +61,9 @@ def _warped_cost(cost: np.ndarray) -> float:
 def _squared_distances(a: np.ndarray, b: np.ndarray, manifold: str) -> np.ndarray:
     """The squared `pointwise_distance` of a product variant, broadcast over the leading dimensions."""
     squared = 0.0
-    for kind, part in _PRODUCT_FACTORS[manifold]:
-        if kind == "quaternion":
+    for factor in _factors(manifold, a.shape[-1]):
+        part = factor.part
+        if factor.holds_quaternions:
             squared = squared + quaternion_distance(a[..., part], b[..., part]) ** 2
         else:
             squared = squared + np.sum((a[..., part] - b[..., part]) ** 2, axis=-1)
@@ -74,7 +81,7 @@ def pointwise_distance(a: np.ndarray, b: np.ndarray, manifold: str) -> np.ndarra
     """
     _check_manifold(manifold)
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    if manifold in _PRODUCT_FACTORS:
+    if _has_quaternions(manifold, a.shape[-1]):
         return np.sqrt(_squared_distances(a, b, manifold))
     return np.linalg.norm(a - b, axis=-1)
 
@@ -111,18 +118,16 @@ def normalized_coordinates(
     """
     _check_manifold(manifold)
     points = np.asarray(points, dtype=np.float64)
-    if manifold in ("sphere", "orientation"):
+    euclidean = [factor.part for factor in _factors(manifold, points.shape[-1]) if not factor.is_sphere]
+    if not euclidean:
         return points
     if low is None or high is None:
         raise ValueError(f"On {manifold!r} the normalization needs the demonstrations' `low` and `high`.")
     low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
-    if manifold == "pose":
-        normalized = points.copy()
-        for kind, part in _PRODUCT_FACTORS[manifold]:
-            if kind == "euclidean":
-                normalized[..., part] = 2.0 * (points[..., part] - low[part]) / (high[part] - low[part]) - 1.0
-        return normalized
-    return 2.0 * (points - low) / (high - low) - 1.0
+    normalized = points.copy()
+    for part in euclidean:
+        normalized[..., part] = 2.0 * (points[..., part] - low[part]) / (high[part] - low[part]) - 1.0
+    return normalized
 
 
 def continuous_quaternions(points: np.ndarray, manifold: str) -> np.ndarray:
@@ -130,12 +135,10 @@ def continuous_quaternions(points: np.ndarray, manifold: str) -> np.ndarray:
     (`lerobot_rfmp.geometry.quaternions.continuous_hemisphere`): the same orientations, without the jumps from q to -q that
     would count as jerk. The points themselves on "euclidean" and "sphere"."""
     points = np.asarray(points, dtype=np.float64)
-    if manifold not in _PRODUCT_FACTORS:
-        return points
     continuous = points.copy()
-    for kind, part in _PRODUCT_FACTORS[manifold]:
-        if kind == "quaternion":
-            continuous[..., part] = continuous_hemisphere(points[..., part])
+    for factor in _factors(manifold, points.shape[-1]):
+        if factor.holds_quaternions:
+            continuous[..., factor.part] = continuous_hemisphere(points[..., factor.part])
     return continuous
 
 
@@ -238,9 +241,12 @@ def log_dimensionless_jerk(positions: np.ndarray, dt: float = 1.0) -> float:
     return float(-np.log(duration**3 / peak_speed**2 * squared_jerk_integral))
 
 
-def _unit_norm_parts(manifold: str) -> list[slice]:
-    """The slices of an action that must have unit norm on a manifold other than R^2."""
-    return [part for kind, part in _PRODUCT_FACTORS.get(manifold, ()) if kind == "quaternion"] or [slice(None)]
+def _unit_norm_deviations(actions: np.ndarray, manifold: str) -> np.ndarray:
+    """| ||a_f|| - 1 | of each action's worst sphere factor (`unit_norm_deviation`): 0 on R^2, inf where an action
+    is not finite."""
+    _check_manifold(manifold)
+    actions = torch.tensor(_as_points(actions, "actions"))
+    return unit_norm_deviation(actions, MANIFOLD_SPECS[manifold]).numpy()
 
 
 def fraction_on_manifold(actions: np.ndarray, manifold: str, atol: float = 1e-3) -> float:
@@ -253,17 +259,7 @@ def fraction_on_manifold(actions: np.ndarray, manifold: str, atol: float = 1e-3)
 
     actions: (N, D) with N >= 1.
     """
-    _check_manifold(manifold)
-    actions = _as_points(actions, "actions")
-    finite = np.all(np.isfinite(actions), axis=-1)
-    if manifold == "euclidean":
-        return float(np.mean(finite))
-    unit_parts = _unit_norm_parts(manifold)
-    on_manifold = finite
-    with np.errstate(invalid="ignore"):
-        for part in unit_parts:
-            on_manifold = on_manifold & (np.abs(np.linalg.norm(actions[..., part], axis=-1) - 1.0) <= atol)
-    return float(np.mean(on_manifold))
+    return float(np.mean(_unit_norm_deviations(actions, manifold) <= atol))
 
 
 def largest_norm_deviation(actions: np.ndarray, manifold: str) -> float:
@@ -273,14 +269,7 @@ def largest_norm_deviation(actions: np.ndarray, manifold: str) -> float:
 
     actions: (N, D) with N >= 1.
     """
-    _check_manifold(manifold)
-    actions = _as_points(actions, "actions")
-    if not np.all(np.isfinite(actions)):
-        return float("inf")
-    if manifold == "euclidean":
-        return 0.0
-    unit_parts = _unit_norm_parts(manifold)
-    return float(max(np.abs(np.linalg.norm(actions[..., part], axis=-1) - 1.0).max() for part in unit_parts))
+    return float(_unit_norm_deviations(actions, manifold).max())
 
 
 def rollout_metrics(

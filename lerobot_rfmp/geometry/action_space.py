@@ -12,7 +12,12 @@ import torch
 
 from lerobot_rfmp.geometry.base_distributions import ManifoldBaseDistribution
 from lerobot_rfmp.geometry.geodesic_path import GeodesicProbabilityPath
-from lerobot_rfmp.geometry.manifolds import check_point_on_manifold, factor_slices, is_euclidean, make_manifold
+from lerobot_rfmp.geometry.manifolds import (
+    check_point_on_manifold,
+    factor_slices,
+    is_euclidean,
+    make_manifold,
+)
 from lerobot_rfmp.geometry.ode_solvers import (
     FIXED_STEP_SOLVERS,
     ODE_SOLVERS,
@@ -20,9 +25,6 @@ from lerobot_rfmp.geometry.ode_solvers import (
     check_solver,
     sample_flow,
 )
-
-QUATERNION_SIZE = 4
-"""A sphere factor of this many ambient dimensions (S^3) holds unit quaternions, where q and -q are one rotation."""
 
 
 class ActionSpace:
@@ -49,9 +51,7 @@ class ActionSpace:
         self.path = GeodesicProbabilityPath(self.manifold)
         self.base_distribution = ManifoldBaseDistribution(spec, dim, euclidean_sigma, sphere_sigma)
         self.solvers = ODE_SOLVERS if self.is_euclidean else FIXED_STEP_SOLVERS
-        self.quaternion_slices = tuple(
-            part for name, part in self.factors if name == "sphere" and part.stop - part.start == QUATERNION_SIZE
-        )
+        self.quaternion_slices = tuple(factor.part for factor in self.factors if factor.holds_quaternions)
 
     @classmethod
     def from_config(cls, config) -> "ActionSpace":

@@ -9,11 +9,42 @@ operation broadcasts over the leading dimensions, so an action chunk (..., T_a, 
 import functools
 import itertools
 import math
+from typing import NamedTuple
 
 import geoopt
 import torch
 
 MANIFOLD_NAMES = ("euclidean", "sphere")
+
+QUATERNION_SIZE = 4
+"""A sphere factor of this many ambient dimensions (S^3) holds unit quaternions, where q and -q are one rotation."""
+
+
+class Factor(NamedTuple):
+    """One factor of a (product) manifold: its name in the spec and its slice of the last dimension. It unpacks as
+    ``(name, part)``."""
+
+    name: str
+    part: slice
+
+    @property
+    def size(self) -> int:
+        return self.part.stop - self.part.start
+
+    @property
+    def is_sphere(self) -> bool:
+        """Whether the factor is a unit sphere (its points have unit norm)."""
+        return self.name == "sphere"
+
+    @property
+    def holds_quaternions(self) -> bool:
+        """Whether the factor is S^3 of unit quaternions (`QUATERNION_SIZE`), compared up to sign."""
+        return self.is_sphere and self.size == QUATERNION_SIZE
+
+    @property
+    def symbol(self) -> str:
+        """ "R^n" or "S^(n-1)" for a factor of n ambient dimensions."""
+        return f"S^{self.size - 1}" if self.is_sphere else f"R^{self.size}"
 
 
 class Sphere(geoopt.Sphere):
@@ -118,23 +149,70 @@ def is_euclidean(spec: str) -> bool:
     return len(factors) == 1 and factors[0][0] == "euclidean"
 
 
+def has_sphere_factor(spec: str) -> bool:
+    """Whether some factor of the spec is a unit sphere (per-dimension scaling would take its points off it)."""
+    return any(name == "sphere" for name, _ in parse_manifold_spec(spec))
+
+
+def is_product(spec: str) -> bool:
+    """Whether the spec names a product of several factors."""
+    return len(parse_manifold_spec(spec)) > 1
+
+
 @functools.cache  # asked for by the input checks of every prediction, always with the same spec
-def factor_slices(spec: str, dim: int) -> tuple[tuple[str, slice], ...]:
-    """The ``(factor name, slice of the last dimension)`` of each factor: used by per-factor code."""
+def factor_slices(spec: str, dim: int) -> tuple[Factor, ...]:
+    """The `Factor` (name and slice of the last dimension) of each factor: used by per-factor code."""
     slices, start = [], 0
     for name, size in parse_manifold_spec(spec, dim):
-        slices.append((name, slice(start, start + size)))
+        slices.append(Factor(name, slice(start, start + size)))
         start += size
     return tuple(slices)
+
+
+def manifold_description(spec: str, dim: int | None = None) -> str:
+    """The manifold in words, for a model card: "Euclidean space R^2", "unit sphere S^2 in R^3", "product manifold
+    R^2 x S^2", or for a position, unit quaternions and more "position/orientation space R^3 x S^3 x R^1 (position
+    in R^3, orientation as a unit quaternion (qw, qx, qy, qz) on S^3, R^1)". Without `dim` a single factor is named
+    without its dimension."""
+    factors = parse_manifold_spec(spec, dim)
+    if len(factors) == 1:
+        sphere = factors[0][0] == "sphere"
+        if dim is None:
+            return "unit sphere" if sphere else "Euclidean space"
+        return f"unit sphere S^{dim - 1} in R^{dim}" if sphere else f"Euclidean space R^{dim}"
+    slices = factor_slices(spec, sum(size for _, size in factors))
+    product = " x ".join(factor.symbol for factor in slices)
+    if not any(factor.holds_quaternions for factor in slices):
+        return f"product manifold {product}"
+    # A 3-D Euclidean factor beside the unit quaternions of S^3 is a position: together they are a pose.
+    roles = [
+        "orientation as a unit quaternion (qw, qx, qy, qz) on S^3"
+        if factor.holds_quaternions
+        else "position in R^3"
+        if factor.symbol == "R^3"
+        else factor.symbol
+        for factor in slices
+    ]
+    return f"position/orientation space {product} ({', '.join(roles)})"
+
+
+def unit_norm_deviation(x: torch.Tensor, spec: str) -> torch.Tensor:
+    """The largest | ||x_f|| - 1 | over the sphere factors f of each point x (..., dim), as (...): 0 where the
+    manifold has no sphere factor, inf where a point is not finite."""
+    deviation = torch.zeros(x.shape[:-1], dtype=x.dtype, device=x.device)
+    for factor in factor_slices(spec, x.shape[-1]):
+        if factor.is_sphere:
+            deviation = torch.maximum(deviation, (x[..., factor.part].norm(dim=-1) - 1).abs())
+    return torch.where(torch.isfinite(x).all(dim=-1), deviation, torch.full_like(deviation, math.inf))
 
 
 def factor_codes(spec: str, dim: int) -> torch.Tensor:
     """The manifold per dimension as integers (dim,): 2 x the factor's index, plus 1 on a sphere factor. A policy
     keeps them with its weights, so that a checkpoint shows the manifold it was trained on (`spec_of_codes`)."""
     codes = [
-        2 * index + (name == "sphere")
-        for index, (name, size) in enumerate(parse_manifold_spec(spec, dim))
-        for _ in range(size)
+        2 * index + factor.is_sphere
+        for index, factor in enumerate(factor_slices(spec, dim))
+        for _ in range(factor.size)
     ]
     return torch.tensor(codes, dtype=torch.long)
 

@@ -5,6 +5,7 @@ from typing import Any
 
 from huggingface_hub import ModelCard, ModelCardData
 
+from lerobot_rfmp.geometry.manifolds import manifold_description
 from lerobot_rfmp.lasa.data import parse_task_description
 from lerobot_rfmp.lasa.dataset_card import LASA_BIBTEX
 from lerobot_rfmp.policy.configuration_rfmp import RFMPConfig
@@ -21,28 +22,8 @@ PAPER_BIBTEX = """@inproceedings{braun2024rfmp,
 
 
 def _manifold_description(config: RFMPConfig) -> str:
-    from lerobot_rfmp.geometry.manifolds import parse_manifold_spec
-
     dim = config.action_feature.shape[0] if config.action_feature is not None else None
-    if config.manifold == "euclidean":
-        return f"Euclidean space R^{dim}" if dim else "Euclidean space"
-    if config.manifold == "sphere":
-        return f"unit sphere S^{dim - 1} in R^{dim}" if dim else "unit sphere"
-    factors = parse_manifold_spec(config.manifold, dim)
-    symbols = [f"R^{size}" if name == "euclidean" else f"S^{size - 1}" for name, size in factors]
-    product = " x ".join(symbols)
-    if ("sphere", 4) not in factors:
-        return f"product manifold {product}"
-    # A 3-D Euclidean factor beside the unit quaternions of S^3 is a position: together they are a pose.
-    roles = [
-        "orientation as a unit quaternion (qw, qx, qy, qz) on S^3"
-        if (name, size) == ("sphere", 4)
-        else "position in R^3"
-        if (name, size) == ("euclidean", 3)
-        else symbol
-        for (name, size), symbol in zip(factors, symbols, strict=True)
-    ]
-    return f"position/orientation space {product} ({', '.join(roles)})"
+    return manifold_description(config.manifold, dim)
 
 
 def summarize_eval_info(eval_info: dict) -> dict:

@@ -10,7 +10,13 @@ from lerobot.optim import AdamConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from lerobot_rfmp.geometry.chunk_continuation import PREFIX_SCHEDULES
-from lerobot_rfmp.geometry.manifolds import factor_slices, is_euclidean, parse_manifold_spec
+from lerobot_rfmp.geometry.manifolds import (
+    factor_slices,
+    has_sphere_factor,
+    is_euclidean,
+    is_product,
+    parse_manifold_spec,
+)
 from lerobot_rfmp.geometry.ode_solvers import check_solver
 from lerobot_rfmp.policy.feature_manifolds import commanded_feature, feature_manifold
 from lerobot_rfmp.policy.training_recipe import IMAGE_FIELDS, WINDOW_FIELDS, choose_recipe, command_line_image_shapes
@@ -327,14 +333,14 @@ class RFMPConfig(PreTrainedConfig):
     @property
     def normalizes_per_factor(self) -> bool:
         """Whether the state and action are normalized factor by factor: on a product with a sphere factor."""
-        factors = parse_manifold_spec(self.manifold or "euclidean")
-        return len(factors) > 1 and any(name == "sphere" for name, _ in factors)
+        spec = self.manifold or "euclidean"
+        return is_product(spec) and has_sphere_factor(spec)
 
     def _normalize_for_manifold(self) -> None:
         """Make the normalization follow the (known) manifold: per-dimension scaling takes unit vectors off the
         sphere, so LeRobot's normalizer leaves the state and action alone on a manifold with a sphere factor; on
         a product the Euclidean factors keep their modes in `factor_normalization_mapping`."""
-        if not any(name == "sphere" for name, _ in parse_manifold_spec(self.manifold)):
+        if not has_sphere_factor(self.manifold):
             return
         whole = ("STATE", "ACTION")
         if self.normalizes_per_factor and self.factor_normalization_mapping is None:

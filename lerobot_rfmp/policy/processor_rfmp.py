@@ -51,7 +51,7 @@ class _PerFactorMixin:
             return tensor
         factors = factor_slices(self.manifold, tensor.shape[-1])
         return torch.cat(
-            [(transformed if name == "euclidean" else tensor)[..., part] for name, part in factors], dim=-1
+            [(tensor if factor.is_sphere else transformed)[..., factor.part] for factor in factors], dim=-1
         )
 
     def get_config(self) -> dict[str, Any]:
