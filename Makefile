@@ -4,11 +4,11 @@
 PYTHON ?= python3
 UV := $(PYTHON) -m uv
 # One intra-op thread per process: on a small CPU, LeRobot's data-loader worker and the trainer then share the
-# cores instead of spinning against each other (the README says by how much).
+# cores instead of spinning against each other.
 export OMP_NUM_THREADS ?= 1
 export HF_HUB_OFFLINE ?= 1
 # Bytecode compiled at install time: where PYTHONDONTWRITEBYTECODE is set, Python would otherwise compile torch's and
-# LeRobot's sources again at every start (29 s instead of 11 s for `lerobot-train --help` on the 2-core CPU).
+# LeRobot's sources again at every start of every command.
 export UV_COMPILE_BYTECODE ?= 1
 
 .PHONY: setup main test lint

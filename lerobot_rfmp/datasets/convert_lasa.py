@@ -8,8 +8,8 @@ One episode per demonstration, one frame per step (200):
 - `action`: the position at step k + 1, the last step repeating the last position;
 - `observation.image` (R^2 and S^2 only): `render_observation_image` of the path up to step k (48x48 grayscale in
   three channels, stored as PNG images, so no video codec is needed), left out with `--no-images`: LeRobot loads
-  every observation feature at every frame of the window a policy asks for, so a state-based policy trains several
-  times faster on a dataset without images. The "orientation" and "pose" datasets are state-only (no pictures);
+  every observation feature at every frame of the window a policy asks for, so a state-based policy trains faster on a
+  dataset without images. The "orientation" and "pose" datasets are state-only (no pictures);
 - `observation.images.<camera>` instead (with `--cameras full wrist`, R^2 and S^2): RGB pictures at `--image-size`
   of the cameras of `lerobot_rfmp.lasa.rendering.render_camera` (the whole drawing; a close view centred on the
   current point), as a robot's cameras would see the motion, the same as the environment's `cameras`;

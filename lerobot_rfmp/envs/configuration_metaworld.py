@@ -27,7 +27,7 @@ class MetaWorldStateEnvConfig(EnvConfig):
         obs_type: "state" (`agent_pos` -> `observation.state`) or "environment_state_agent_pos" (also a copy of it
             as `observation.environment_state`, for LeRobot's diffusion policy).
         render_mode: "rgb_array" renders the videos of `lerobot-eval` (needs an OpenGL backend: MUJOCO_GL=egl or
-            osmesa without a display; about 0.15 s a picture on a 2-core CPU without a GPU); None renders nothing
+            osmesa without a display; slow on a CPU without a GPU); None renders nothing
             (`--env.render_mode=null`: the videos are black), for machines that cannot render and for fast
             evaluations.
         render_size: Width and height of the pictures, in pixels.

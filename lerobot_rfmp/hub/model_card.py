@@ -56,44 +56,10 @@ def _table(rows: list[tuple[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def policy_model_card(
-    policy: Any,
-    dataset_repo_id: str,
-    license: str | None = None,
-    tags: list[str] | None = None,
-    cfg: Any = None,
-    dataset_meta: Any = None,
-    eval_info: dict | None = None,
-    eval_command: str | None = None,
-) -> ModelCard:
-    """The model card of a trained RFMP policy.
-
-    Args:
-        policy: The RFMPPolicy (its config gives the manifold, horizons, features and solver).
-        dataset_repo_id: The training dataset's repository id (its label when trained from a local root).
-        license: The card's licence identifier (default "apache-2.0", as LeRobot's).
-        tags: Extra tags.
-        cfg: The TrainPipelineConfig of the run, if known (training settings, dataset root, environment).
-        dataset_meta: The LeRobotDatasetMetadata of the training dataset, if known (episodes, frames, tasks).
-        eval_info: The contents of a `lerobot-eval` `eval_info.json`, if known.
-        eval_command: The command that produced `eval_info`, shown with the results.
-    """
-    config: RFMPConfig = policy.config
-    repo_id = config.repo_id or "<hf_user>/<policy_repo_id>"
-    tasks = [str(task) for task in dataset_meta.tasks.index] if dataset_meta is not None else []
-    lasa = next(filter(None, map(parse_task_description, tasks)), None)
-    card_data = ModelCardData(
-        license=license or "apache-2.0",
-        library_name="lerobot",
-        pipeline_tag="robotics",
-        tags=sorted(set(tags or []) | {"robotics", "lerobot", "rfmp", "flow-matching", "riemannian-flow-matching"}),
-        model_name="rfmp",
-        datasets=[dataset_repo_id] if dataset_repo_id else None,
-    )
-
+def _overview(config: RFMPConfig, repo_id: str) -> list[str]:
     steps = config.n_action_steps
     executed = "the first action" if steps == 1 else f"the first {steps}"
-    sections = [
+    return [
         f"# RFMP policy `{repo_id}`",
         (
             "A Riemannian Flow Matching Policy (RFMP; Braun, Jaquier, Rozo and Asfour, IROS 2024) trained with "
@@ -104,35 +70,43 @@ def policy_model_card(
             f"(t = 1) and executes {executed} of its {config.horizon} actions before planning again. Inference uses "
             "the exponential moving average (EMA) of the trained weights."
         ),
-        "## Model details",
-        _table(
-            [
-                ("Manifold of states and actions", f"{_manifold_description(config)} (`manifold={config.manifold}`)"),
-                ("Prediction horizon (T_a, `horizon`)", config.horizon),
-                ("Executed actions per chunk (T_e, `n_action_steps`)", config.n_action_steps),
-                ("Context window (`context_window`)", config.context_window),
-                (
-                    "ODE solver",
-                    f"{config.ode_solver}, {config.ode_steps} steps"
-                    if config.ode_solver != "dopri5"
-                    else f"dopri5, atol {config.ode_atol}, rtol {config.ode_rtol}",
-                ),
-                ("Vector field", f"MLP, {config.num_layers} layers of width {config.hidden_dim}"),
-                ("Trained parameters", sum(p.numel() for p in policy.model.parameters())),
-                ("EMA decay (updates so far)", f"{config.ema_decay} ({int(policy.ema_updates)})"),
-                ("Licence", license or "apache-2.0"),
-            ]
-        ),
     ]
 
+
+def _model_details(policy: Any, license: str) -> list[str]:
+    config: RFMPConfig = policy.config
+    solver = (
+        f"{config.ode_solver}, {config.ode_steps} steps"
+        if config.ode_solver != "dopri5"
+        else f"dopri5, atol {config.ode_atol}, rtol {config.ode_rtol}"
+    )
+    rows = [
+        ("Manifold of states and actions", f"{_manifold_description(config)} (`manifold={config.manifold}`)"),
+        ("Prediction horizon (T_a, `horizon`)", config.horizon),
+        ("Executed actions per chunk (T_e, `n_action_steps`)", config.n_action_steps),
+        ("Context window (`context_window`)", config.context_window),
+        ("ODE solver", solver),
+        ("Vector field", f"MLP, {config.num_layers} layers of width {config.hidden_dim}"),
+        ("Trained parameters", sum(p.numel() for p in policy.model.parameters())),
+        ("EMA decay (updates so far)", f"{config.ema_decay} ({int(policy.ema_updates)})"),
+        ("Licence", license),
+    ]
+    return ["## Model details", _table(rows)]
+
+
+def _inputs_and_outputs(config: RFMPConfig) -> list[str]:
     feature_rows = ["| Feature | Role | Shape | Normalization |", "| --- | --- | --- | --- |"]
     for role, features in (("input", config.input_features), ("output", config.output_features)):
         for name, feature in features.items():
             feature_rows.append(
                 f"| `{name}` | {role} | `{tuple(feature.shape)}` | {_normalization(config, feature.type.value)} |"
             )
-    sections += ["## Inputs and outputs", "\n".join(feature_rows)]
+    return ["## Inputs and outputs", "\n".join(feature_rows)]
 
+
+def _training_dataset(
+    dataset_repo_id: str, dataset_meta: Any, tasks: list[str], cfg: Any, lasa: tuple[str, str] | None
+) -> list[str]:
     dataset_lines = [f"- **Repository:** `{dataset_repo_id}`"]
     if dataset_meta is not None:
         dataset_lines += [
@@ -151,56 +125,51 @@ def policy_model_card(
             f"- Made by `lerobot-rfmp-convert-lasa --shape {lasa[0]} --manifold {lasa[1]}` from the LASA handwriting "
             "demonstrations (Khansari-Zadeh and Billard, 2011)."
         )
-    sections += ["## Training dataset", "\n".join(dataset_lines)]
+    return ["## Training dataset", "\n".join(dataset_lines)]
 
-    if cfg is not None:
-        optimizer = getattr(cfg, "optimizer", None)
-        sections += [
-            "## Training",
-            _table(
-                [
-                    ("Steps", cfg.steps),
-                    ("Batch size", cfg.batch_size),
-                    ("Training recipe", config.training_recipe),
-                    ("Observations per window, frames apart", config.observation_stride),
-                    ("Reference frames per sample", config.references_per_sample),
-                    ("Draws per reference", config.samples_per_reference),
-                    ("Seed", cfg.seed),
-                    ("Optimizer", getattr(optimizer, "type", None)),
-                    ("Learning rate", getattr(optimizer, "lr", None)),
-                    ("LeRobot version", importlib.metadata.version("lerobot")),
-                    (f"`{DISTRIBUTION}` version", _plugin_version()),
-                ]
+
+def _training(config: RFMPConfig, cfg: Any) -> list[str]:
+    if cfg is None:
+        return []
+    optimizer = getattr(cfg, "optimizer", None)
+    rows = [
+        ("Steps", cfg.steps),
+        ("Batch size", cfg.batch_size),
+        ("Training recipe", config.training_recipe),
+        ("Observations per window, frames apart", config.observation_stride),
+        ("Reference frames per sample", config.references_per_sample),
+        ("Draws per reference", config.samples_per_reference),
+        ("Seed", cfg.seed),
+        ("Optimizer", getattr(optimizer, "type", None)),
+        ("Learning rate", getattr(optimizer, "lr", None)),
+        ("LeRobot version", importlib.metadata.version("lerobot")),
+        (f"`{DISTRIBUTION}` version", _plugin_version()),
+    ]
+    return ["## Training", _table(rows)]
+
+
+def _evaluation(eval_info: dict | None, eval_cli: str, repo_id: str) -> list[str]:
+    if not eval_info:
+        return [
+            "## Evaluation",
+            (
+                "_No evaluation results have been provided for this policy yet._ Evaluate it in the LASA environment "
+                f"with\n\n```bash\n{eval_cli}\n```\n\nand add the results to this card with "
+                "`lerobot-rfmp-push-eval-results --checkpoint <pretrained_model dir> --eval-info "
+                f"<output_dir>/eval_info.json --repo-id {repo_id}`."
             ),
         ]
+    metrics = summarize_eval_info(eval_info)
+    rows = [
+        ("Success rate (%)", f"{metrics['pc_success']:.1f}" if "pc_success" in metrics else None),
+        ("Average return", f"{metrics['avg_sum_reward']:.3f}" if "avg_sum_reward" in metrics else None),
+        ("Episodes", metrics.get("n_episodes")),
+    ]
+    return ["## Evaluation", _table(rows), f"Measured with:\n\n```bash\n{eval_cli}\n```"]
 
-    shape, manifold = lasa if lasa is not None else ("<shape>", config.manifold)
-    eval_cli = eval_command or (
-        f"lerobot-eval --policy.path={repo_id} --env.type=lasa --env.task={shape} --env.manifold={manifold} "
-        "--eval.n_episodes=7 --eval.batch_size=7 --policy.device=cpu --output_dir=outputs/eval/rfmp"
-    )
-    sections.append("## Evaluation")
-    if eval_info:
-        metrics = summarize_eval_info(eval_info)
-        sections += [
-            _table(
-                [
-                    ("Success rate (%)", f"{metrics['pc_success']:.1f}" if "pc_success" in metrics else None),
-                    ("Average return", f"{metrics['avg_sum_reward']:.3f}" if "avg_sum_reward" in metrics else None),
-                    ("Episodes", metrics.get("n_episodes")),
-                ]
-            ),
-            f"Measured with:\n\n```bash\n{eval_cli}\n```",
-        ]
-    else:
-        sections.append(
-            "_No evaluation results have been provided for this policy yet._ Evaluate it in the LASA environment "
-            f"with\n\n```bash\n{eval_cli}\n```\n\nand add the results to this card with "
-            "`lerobot-rfmp-push-eval-results --checkpoint <pretrained_model dir> --eval-info <output_dir>/eval_info.json "
-            f"--repo-id {repo_id}`."
-        )
 
-    sections += [
+def _how_to_use(config: RFMPConfig, repo_id: str, eval_cli: str, shape: str, manifold: str) -> list[str]:
+    return [
         "## How to use",
         (
             f"Install the plugin (distribution `{DISTRIBUTION}`, which brings LeRobot >= 0.6.1). LeRobot's command-line "
@@ -232,6 +201,57 @@ def policy_model_card(
         ),
         "## Citation",
         f"```bibtex\n{PAPER_BIBTEX}\n```",
+    ]
+
+
+def policy_model_card(
+    policy: Any,
+    dataset_repo_id: str,
+    license: str | None = None,
+    tags: list[str] | None = None,
+    cfg: Any = None,
+    dataset_meta: Any = None,
+    eval_info: dict | None = None,
+    eval_command: str | None = None,
+) -> ModelCard:
+    """The model card of a trained RFMP policy.
+
+    Args:
+        policy: The RFMPPolicy (its config gives the manifold, horizons, features and solver).
+        dataset_repo_id: The training dataset's repository id (its label when trained from a local root).
+        license: The card's licence identifier (default "apache-2.0", as LeRobot's).
+        tags: Extra tags.
+        cfg: The TrainPipelineConfig of the run, if known (training settings, dataset root, environment).
+        dataset_meta: The LeRobotDatasetMetadata of the training dataset, if known (episodes, frames, tasks).
+        eval_info: The contents of a `lerobot-eval` `eval_info.json`, if known.
+        eval_command: The command that produced `eval_info`, shown with the results.
+    """
+    config: RFMPConfig = policy.config
+    license = license or "apache-2.0"
+    repo_id = config.repo_id or "<hf_user>/<policy_repo_id>"
+    tasks = [str(task) for task in dataset_meta.tasks.index] if dataset_meta is not None else []
+    lasa = next(filter(None, map(parse_task_description, tasks)), None)
+    card_data = ModelCardData(
+        license=license,
+        library_name="lerobot",
+        pipeline_tag="robotics",
+        tags=sorted(set(tags or []) | {"robotics", "lerobot", "rfmp", "flow-matching", "riemannian-flow-matching"}),
+        model_name="rfmp",
+        datasets=[dataset_repo_id] if dataset_repo_id else None,
+    )
+    shape, manifold = lasa if lasa is not None else ("<shape>", config.manifold)
+    eval_cli = eval_command or (
+        f"lerobot-eval --policy.path={repo_id} --env.type=lasa --env.task={shape} --env.manifold={manifold} "
+        "--eval.n_episodes=7 --eval.batch_size=7 --policy.device=cpu --output_dir=outputs/eval/rfmp"
+    )
+    sections = [
+        *_overview(config, repo_id),
+        *_model_details(policy, license),
+        *_inputs_and_outputs(config),
+        *_training_dataset(dataset_repo_id, dataset_meta, tasks, cfg, lasa),
+        *_training(config, cfg),
+        *_evaluation(eval_info, eval_cli, repo_id),
+        *_how_to_use(config, repo_id, eval_cli, shape, manifold),
     ]
     if lasa is not None:
         sections.append(f"```bibtex\n{LASA_BIBTEX}\n```")

@@ -36,7 +36,7 @@ MAX_TRAINING_CHUNK_VALUES = 2**22
 """The most action values one loaded training sample may expand to: `references_per_sample` x
 `samples_per_reference` chunks of `horizon` x action dimension values (16 MiB in float32, before the batch size and
 the activations and gradients of the vector field, whose first and last layers have horizon x action dimension x
-`hidden_dim` weights each). The defaults on a 2-D action use 0.3 % of it."""
+`hidden_dim` weights each)."""
 
 # How each chunk continues the motion executed before it (`RFMPPolicy._continue_chunk`).
 CONTINUATION_SETTINGS = (

@@ -79,7 +79,7 @@ NORMALIZATION_STATISTICS = {
 """The statistics each of LeRobot's normalization modes scales by: the first is the offset, both give the scale."""
 START_STATE_TOLERANCE = 0.01
 """How far the state's statistics may be from the action's for `start_from_state`, as a fraction of the action's
-scale: where the action is the next state they differ by the first frames only (0.16 % on LASA at most)."""
+scale: where the action is the next state they differ by the first frame of each episode only."""
 
 
 def check_finite_statistics(stats: dict[str, dict[str, Any]], source: str) -> None:

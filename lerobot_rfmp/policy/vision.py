@@ -21,8 +21,7 @@ logger = logging.getLogger(__name__)
 @functools.cache  # asked at every encoded frame (`encoder_autocast_dtype`); the CPU does not change
 def cpu_computes_bfloat16() -> bool:
     """Whether this CPU has bfloat16 arithmetic (AVX512-BF16 or AMX). Without it torch emulates bfloat16, and the
-    encoder under bfloat16 autocast is slower than in float32, not faster (measured on an AVX2-only CPU: 10.4 s
-    against 0.7 s for a forward and backward pass of the visuomotor configs' encoder on 160 frames)."""
+    encoder under bfloat16 autocast is slower than in float32, not faster (`scripts/profile_image_encoder.py`)."""
     return torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
 
 
@@ -44,7 +43,7 @@ def warn_of_emulated_bfloat16(use_amp: bool, device: str | None) -> None:
     if use_amp and torch.device(device or "cpu").type == "cpu" and not cpu_computes_bfloat16():
         logger.warning(
             "`use_amp=true` runs the image encoder in bfloat16, which this CPU emulates (no AVX512-BF16 or AMX): "
-            "about 15 times slower than float32 here. Pass `--policy.use_amp=false` to train and evaluate in float32."
+            "much slower than float32. Pass `--policy.use_amp=false` to train and evaluate in float32."
         )
 
 
