@@ -24,10 +24,7 @@ def test_wheel_trains_and_evaluates_outside_the_repository(tmp_path):
     python = venv / "bin" / "python"
     # The dependencies are this environment's (a directory on the path, whose .pth files are not read: the
     # development install's path to the repository stays out); the plugin is the wheel alone.
-    fresh_site = Path(
-        subprocess.run([python, "-c", "import site; print(site.getsitepackages()[0])"], capture_output=True, text=True)
-        .stdout.strip()
-    )
+    fresh_site = Path(run(python, "-c", "import site; print(site.getsitepackages()[0])").strip())
     (fresh_site / "dependencies.pth").write_text("\n".join(site.getsitepackages()) + "\n")
     subprocess.run([UV, "pip", "install", "--python", python, "--no-deps", wheel], check=True, env=ENV)
 
