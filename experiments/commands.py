@@ -14,6 +14,25 @@ PROGRESS = re.compile(rb"(\d+)/(\d+) \[[\d:]+<([\d:?]+)")
 PROGRESS_EVERY_S = 30.0
 
 
+def lerobot_train_command(
+    output_dir: Path,
+    config_path: Path | None = None,
+    dataset: tuple[str, Path] | None = None,
+    flags: dict[str, object] | None = None,
+    program: str = "lerobot-train",
+) -> list[str]:
+    """The `lerobot-train` command line of a run: its config file (if any), its dataset as `(repo_id, root)` (if
+    not the config's), the output directory, then `flags` as `--key=value` (e.g. `{"policy.device": "cpu"}`), which
+    override the config file's fields."""
+    command = [program]
+    if config_path is not None:
+        command.append(f"--config_path={config_path}")
+    if dataset is not None:
+        command += [f"--dataset.repo_id={dataset[0]}", f"--dataset.root={dataset[1]}"]
+    command.append(f"--output_dir={output_dir}")
+    return command + [f"--{key}={value}" for key, value in (flags or {}).items()]
+
+
 def run_command(command: list[str], log: Path, cwd: Path | None = None) -> float:
     """Run a CLI command (in `cwd`, by default this process's working directory) with its output in `log`; return
     its wall time. Every `PROGRESS_EVERY_S` seconds, print the progress of the command's progress bar (steps done,

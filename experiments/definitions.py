@@ -7,7 +7,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from experiments.commands import run_command
+from experiments.commands import lerobot_train_command, run_command
 
 # The training configs are files of the repository, beside this package.
 CONFIGS_DIR = Path(__file__).resolve().parents[1] / "configs"
@@ -141,17 +141,13 @@ def train_command(
     config_path = CONFIGS_DIR / (
         f"{policy}_lasa_sshape_{experiment.manifold}{'_visuomotor' if experiment.visuomotor else ''}.json"
     )
-    command = [
-        "lerobot-train",
-        f"--config_path={config_path}",
-        f"--dataset.repo_id={repo_id}",
-        f"--dataset.root={root}",
-        f"--output_dir={train_dir}",
-        f"--seed={1000 + seed}",
-        f"--policy.device={device}",
-        f"--policy.horizon={experiment.horizon}",
-        f"--policy.n_action_steps={experiment.horizon // 2}",
-    ]
+    flags = {
+        "seed": 1000 + seed,
+        "policy.device": device,
+        "policy.horizon": experiment.horizon,
+        "policy.n_action_steps": experiment.horizon // 2,
+    }
+    command = lerobot_train_command(train_dir, config_path=config_path, dataset=(repo_id, root), flags=flags)
     if policy == "diffusion":
         down_dims = json.loads(config_path.read_text())["policy"]["down_dims"]
         # The U-Net halves the horizon at each level but the last: a short horizon keeps fewer levels.

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.commands import run_command
+from experiments.commands import lerobot_train_command, run_command
 from experiments.definitions import CONFIGS_DIR, RANDOM_STARTS
 from experiments.figures import plot_main_job_rollouts
 from experiments.tables import main_job_table
@@ -92,13 +92,11 @@ def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Pa
     if not checkpoint.exists():
         shutil.rmtree(train_dir, ignore_errors=True)
         timings["train_s"] = run_command(
-            [
-                "lerobot-train",
-                f"--config_path={CONFIGS_DIR / f'rfmp_lasa_sshape_{manifold}.json'}",
-                f"--dataset.repo_id=local/lasa_{shape.lower()}_{manifold}",
-                f"--dataset.root={dataset}",
-                f"--output_dir={train_dir}",
-            ],
+            lerobot_train_command(
+                train_dir,
+                config_path=CONFIGS_DIR / f"rfmp_lasa_sshape_{manifold}.json",
+                dataset=(f"local/lasa_{shape.lower()}_{manifold}", dataset),
+            ),
             logs / f"train_{manifold}.log",
         )
         wall_time_file.write_text(json.dumps(timings["train_s"]))

@@ -19,7 +19,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from experiments.commands import run_command
+from experiments.commands import lerobot_train_command, run_command
 from experiments.definitions import CONFIGS_DIR, LABELS, POLICIES, checkpoint_path
 
 EVAL_START_SEED = 100_000
@@ -117,17 +117,14 @@ def train(
         command = ["lerobot-train", f"--config_path={last / 'train_config.json'}", "--resume=true"]
     else:
         shutil.rmtree(train_dir, ignore_errors=True)  # a sitting stopped before its first checkpoint
-        command = [
-            "lerobot-train",
-            f"--config_path={config_path(policy)}",
-            f"--dataset.repo_id={repo_id}",
-            f"--dataset.root={root}",
-            f"--output_dir={train_dir}",
-        ]
+        flags = {}
         if budget.steps is not None:
-            command += [f"--steps={budget.steps}", f"--save_freq={budget.steps}", f"--log_freq={budget.steps}"]
+            flags |= {"steps": budget.steps, "save_freq": budget.steps, "log_freq": budget.steps}
         if budget.batch_size is not None:
-            command.append(f"--batch_size={budget.batch_size}")
+            flags["batch_size"] = budget.batch_size
+        command = lerobot_train_command(
+            train_dir, config_path=config_path(policy), dataset=(repo_id, root), flags=flags
+        )
     run_dir.mkdir(parents=True, exist_ok=True)
     sittings.append(run_command(command, logs / f"train_{task}_{policy}_sitting{len(sittings)}.log"))
     wall_path.write_text(json.dumps(sittings))

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch
 
-from experiments.commands import run_command
+from experiments.commands import lerobot_train_command, run_command
 from experiments.robot_dataset import write_robot_dataset
 from lerobot_rfmp.policy.vision import cpu_computes_bfloat16
 
@@ -21,14 +21,14 @@ LOG_TIMES = re.compile(r"updt_s:([0-9.]+) data_s:([0-9.]+)")
 # The flags each policy needs here besides its defaults: nothing is downloaded, so DP's backbone starts from random
 # weights with GroupNorm (its pretrained BatchNorm statistics are not available).
 POLICY_FLAGS = {
-    "rfmp": ["--policy.type=rfmp"],
+    "rfmp": {"policy.type": "rfmp"},
     # The encoder's trunk in float32 whatever the CPU: what a CPU without bfloat16 arithmetic pays.
-    "rfmp-float32": ["--policy.type=rfmp", "--policy.image_encoder_dtype=float32"],
-    "diffusion": [
-        "--policy.type=diffusion",
-        "--policy.pretrained_backbone_weights=null",
-        "--policy.use_group_norm=true",
-    ],
+    "rfmp-float32": {"policy.type": "rfmp", "policy.image_encoder_dtype": "float32"},
+    "diffusion": {
+        "policy.type": "diffusion",
+        "policy.pretrained_backbone_weights": "null",
+        "policy.use_group_norm": "true",
+    },
 }
 
 
@@ -66,23 +66,24 @@ def measure_update_cost(
     log = output_dir / f"{policy}.log"
     start = time.perf_counter()
     run_command(
-        [
-            lerobot_train,
-            *POLICY_FLAGS[policy],
-            "--dataset.repo_id=local/robot",
-            f"--dataset.root={dataset_root}",
-            "--policy.device=cpu",
-            "--policy.push_to_hub=false",
-            f"--steps={steps}",
-            f"--batch_size={batch_size}",
-            f"--log_freq={log_freq}",
-            f"--save_freq={steps}",
-            "--save_checkpoint=false",
-            "--num_workers=1",
-            "--env_eval_freq=0",
-            "--wandb.enable=false",
-            f"--output_dir={output_dir / policy}",
-        ],
+        lerobot_train_command(
+            output_dir / policy,
+            dataset=("local/robot", dataset_root),
+            flags={
+                **POLICY_FLAGS[policy],
+                "policy.device": "cpu",
+                "policy.push_to_hub": "false",
+                "steps": steps,
+                "batch_size": batch_size,
+                "log_freq": log_freq,
+                "save_freq": steps,
+                "save_checkpoint": "false",
+                "num_workers": 1,
+                "env_eval_freq": 0,
+                "wandb.enable": "false",
+            },
+            program=lerobot_train,
+        ),
         log,
     )
     wall = time.perf_counter() - start

@@ -45,6 +45,10 @@ WRIST_ZOOM = 3.0
 _CAMERA_SUPERSAMPLING = 2
 _CAMERA_INK = (20, 40, 120)
 _CAMERA_MARKER = (214, 39, 40)
+# The plane is graph paper: a fixed grid gives the cameras what a robot's camera gets from the scene around the task,
+# a reference for the absolute position that a crop or a close view does not remove (the sphere has its shading).
+_GRID_SPACING = 0.25  # in normalized screen coordinates, [-1, 1] across the full view
+_GRID_COLOUR = (205, 215, 225)
 
 
 def check_camera_names(cameras: tuple[str, ...] | list[str], image_size: int) -> None:
@@ -131,7 +135,8 @@ def render_observation_image(path: np.ndarray, manifold: str, demos: np.ndarray)
 
 
 def render_camera(path: np.ndarray, manifold: str, demos: np.ndarray, camera: str, size: int) -> np.ndarray:
-    """A (size, size, 3) uint8 RGB camera picture of the drawing so far: the path in ink, the current point marked.
+    """A (size, size, 3) uint8 RGB camera picture of the drawing so far: the path in ink, the current point marked,
+    on graph paper (the plane) or on the shaded sphere.
 
     Args:
         path: (k, D) positions visited so far, k >= 1, the current one last.
@@ -147,17 +152,23 @@ def render_camera(path: np.ndarray, manifold: str, demos: np.ndarray, camera: st
     screen, visible = _screen_coordinates(path, manifold, demos)
     centre, zoom = (screen[-1], WRIST_ZOOM) if camera == "wrist" else (np.zeros(2), 1.0)
     scale = size * _CAMERA_SUPERSAMPLING
-    if manifold == "sphere":
-        canvas = Image.fromarray(_shaded_sphere(scale, centre, zoom)).convert("RGB")
-    else:
-        canvas = Image.new("RGB", (scale, scale), (_PAPER,) * 3)
     pixels = np.stack(
         [((screen[:, 0] - centre[0]) * zoom + 1) / 2 * scale, (1 - (screen[:, 1] - centre[1]) * zoom) / 2 * scale],
         axis=1,
     )
-    draw = ImageDraw.Draw(canvas)
     # The line keeps the observation's width relative to the picture: 2 pixels in 48.
     width = max(1, round(_OBS_LINE_WIDTH * scale / OBSERVATION_SIZE))
+    if manifold == "sphere":
+        canvas = Image.fromarray(_shaded_sphere(scale, centre, zoom)).convert("RGB")
+        draw = ImageDraw.Draw(canvas)
+    else:
+        canvas = Image.new("RGB", (scale, scale), (_PAPER,) * 3)
+        draw = ImageDraw.Draw(canvas)
+        ticks = np.arange(-1.0, 1.0 + 1e-9, _GRID_SPACING)
+        for x in ((ticks - centre[0]) * zoom + 1) / 2 * scale:
+            draw.line((x, 0, x, scale), fill=_GRID_COLOUR, width=max(1, width // 2))
+        for y in (1 - (ticks - centre[1]) * zoom) / 2 * scale:
+            draw.line((0, y, scale, y), fill=_GRID_COLOUR, width=max(1, width // 2))
     breaks = np.flatnonzero(np.diff(visible.astype(np.int8))) + 1
     for run, shown in zip(np.split(pixels, breaks), np.split(visible, breaks)):
         if len(run) > 1 and shown[0]:
