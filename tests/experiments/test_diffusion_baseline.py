@@ -5,7 +5,7 @@ import json
 from pathlib import Path
 
 import pytest
-from helpers.commands import BIN, run
+from helpers.commands import BIN, lerobot_eval_on_lasa, run
 
 pytest.importorskip("diffusers")
 
@@ -31,25 +31,14 @@ def train_then_evaluate(config: Path, dataset: Path, obs_type: str, manifold: st
     )
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     config_json = json.loads((checkpoint / "config.json").read_text())
-    eval_dir = tmp_path / "eval"
-    run(
-        str(BIN / "lerobot-eval"),
-        f"--policy.path={checkpoint}",
-        "--policy.device=cpu",
+    lerobot_eval_on_lasa(
+        checkpoint,
+        tmp_path / "eval",
+        manifold,
         "--policy.num_inference_steps=10",  # fewer denoising steps than the config's 100, to keep the test short
-        "--env.type=lasa",
-        f"--env.manifold={manifold}",
         f"--env.obs_type={obs_type}",
         "--env.episode_length=40",
-        "--eval.n_episodes=2",
-        "--eval.batch_size=2",
-        "--eval.use_async_envs=false",
-        f"--output_dir={eval_dir}",
     )
-    info = json.loads((eval_dir / "eval_info.json").read_text())
-    successes = info["per_task"][0]["metrics"]["successes"]  # the environment's is_success at each episode's end
-    assert info["overall"]["n_episodes"] == len(successes) == 2
-    assert info["overall"]["pc_success"] == 100 * sum(successes) / 2
     return config_json
 
 

@@ -1,5 +1,6 @@
 """Running the installed command-line tools as a user would: in a subprocess, offline, one intra-op thread."""
 
+import json
 import os
 import subprocess
 import sys
@@ -31,3 +32,26 @@ def run(
         f"{result.stdout[-3000:]}\n{result.stderr[-5000:]}"
     )
     return result.stdout + result.stderr
+
+
+def lerobot_eval_on_lasa(checkpoint: Path, eval_dir: Path, manifold: str, *flags: str, episodes: int = 2) -> dict:
+    """`lerobot-eval` of `checkpoint` in the LASA environment for `episodes` episodes in one batch (`flags` add to
+    or override the command line); returns its `eval_info.json` after checking that the success rate it reports is
+    the share of its episodes that ended in success."""
+    run(
+        BIN / "lerobot-eval",
+        f"--policy.path={checkpoint}",
+        "--policy.device=cpu",
+        "--env.type=lasa",
+        f"--env.manifold={manifold}",
+        f"--eval.n_episodes={episodes}",
+        f"--eval.batch_size={episodes}",
+        "--eval.use_async_envs=false",
+        f"--output_dir={eval_dir}",
+        *flags,
+    )
+    info = json.loads((eval_dir / "eval_info.json").read_text())
+    successes = info["per_task"][0]["metrics"]["successes"]  # the environment's is_success at each episode's end
+    assert info["overall"]["n_episodes"] == len(successes) == episodes
+    assert info["overall"]["pc_success"] == 100 * sum(successes) / episodes
+    return info
