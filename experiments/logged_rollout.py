@@ -2,8 +2,9 @@
 
 Usage: `python -m experiments.logged_rollout LOG_FILE <lerobot-rollout arguments>`.
 
-It runs LeRobot's own entry point (`lerobot.scripts.lerobot_rollout:main`, what `lerobot-rollout` runs) unchanged,
-with one more log handler: the debug lines of the RTC engine (one per chunk: "RTC inference latency=...") and of
+It runs LeRobot's own entry point (`lerobot.scripts.lerobot_rollout:main`, what `lerobot-rollout` runs) with the
+RTC engine's left-over aligned to the new chunk (`lerobot_rfmp.robots.rtc_left_over`: it starts at the observation's
+own step, as `predict_action_chunk` takes it) and one more log handler: the debug lines of the RTC engine (one per chunk: "RTC inference latency=...") and of
 its action queue (one per chunk merged with RTC: "real_delay: d, ...", the chunk's latency in control steps, rounded
 up, and the actions dropped from its start) go to LOG_FILE. `lerobot-rollout`'s console shows INFO and above only.
 """
@@ -25,6 +26,9 @@ def main() -> None:
         logger.addHandler(handler)
     from lerobot.scripts.lerobot_rollout import main as lerobot_rollout
 
+    from lerobot_rfmp.robots.rtc_left_over import use_observation_step_left_over
+
+    use_observation_step_left_over()
     lerobot_rollout()
 
 

@@ -1,10 +1,11 @@
 """Real-time rollouts through `lerobot-rollout` on the simulated LASA robot, with and without real-time chunking, at
 simulated inference times of 0 to 3 control steps (`scripts/rollout_rtc.py`).
 
-Every run is one `lerobot-rollout --strategy.type=episodic` subprocess (through `logged_rollout`, which keeps the RTC
-engine's per-chunk log) on `--robot.type=lasa_sim` from one start, recording its episodes as a LeRobotDataset; the
-episodes are then read back from the dataset and measured against the demonstrations with
-`lerobot_rfmp.metrics.rollout_metrics`, and success is the LASA environment's test at an episode's last step.
+Every run is one `lerobot-rollout --strategy.type=episodic` subprocess (through `logged_rollout`, which aligns the RTC
+engine's left-over with the new chunk and keeps its per-chunk log) on `--robot.type=lasa_sim` from one start,
+recording its episodes as a LeRobotDataset; the episodes are then read back from the dataset and measured against
+the demonstrations with `lerobot_rfmp.metrics.rollout_metrics`, and success is the LASA environment's test at an
+episode's last step.
 
 Modes:
 - "sync": LeRobot's synchronous engine (`--inference.type=sync`): `select_action` on every control step, inference

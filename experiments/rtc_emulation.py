@@ -4,8 +4,9 @@ counted in frames instead of measured: deterministic runs that take no wall time
 policy does with each delay from the timing of two threads on a loaded machine.
 
 What it keeps of `lerobot.rollout.inference.rtc` (read in LeRobot 0.6.1): LeRobot's own `ActionQueue` with RTC
-on; a chunk is requested once the queue holds `queue_threshold` actions or fewer, right after a frame's action was
-taken, from that frame's observation, with the queue's left-over zero-padded or cut to `execution_horizon` rows and
+on, its left-over starting at the observation's own step as `rollout_rtc` runs the engine
+(`lerobot_rfmp.robots.rtc_left_over.ObservationStepActionQueue`); a chunk is requested once the queue holds
+`queue_threshold` actions or fewer, right after a frame's action was taken, from that frame's observation, with the queue's left-over zero-padded or cut to `execution_horizon` rows and
 `inference_delay` = `delay`; `consumed` frames later it is merged, dropping its first `dropped` rows (LeRobot:
 `delay` = ceil(largest latency so far / dt), `dropped` = ceil(this latency / dt), `consumed` the frames that passed;
 `dropped` = `consumed` + 1 is the merge that continues the executed actions). A frame without an action holds the
@@ -43,12 +44,12 @@ def emulate_episode(
     (`rtc_queue_settings`)."""
     import gymnasium as gym
     import torch
-    from lerobot.policies.rtc.action_queue import ActionQueue
     from lerobot.policies.rtc.configuration_rtc import RTCConfig
     from lerobot.rollout.inference.rtc import _normalize_prev_actions_length  # the engine's own padding
 
     from experiments.evaluation import observation_frame
     from lerobot_rfmp.envs import LASA_GYM_ID
+    from lerobot_rfmp.robots.rtc_left_over import ObservationStepActionQueue
 
     if consumed < 0 or dropped < 0 or delay < 0:
         raise ValueError(f"consumed, dropped and delay must be >= 0. Got {consumed}, {dropped}, {delay}.")
@@ -56,7 +57,7 @@ def emulate_episode(
         loaded.policy.config.horizon, queue_threshold, execution_horizon
     )
     env = gym.make(LASA_GYM_ID, shape=shape, manifold=manifold, start="demo", obs_type="state", render_mode=None)
-    queue = ActionQueue(RTCConfig(enabled=True, execution_horizon=execution_horizon))
+    queue = ObservationStepActionQueue(RTCConfig(enabled=True, execution_horizon=execution_horizon))
     policy = loaded.policy
     try:
         observation, reset_info = env.reset(seed=seed)

@@ -32,7 +32,7 @@ MAX_TRAINING_CHUNK_VALUES = 2**22
 the activations and gradients of the vector field, whose first and last layers have horizon x action dimension x
 `hidden_dim` weights each). The defaults on a 2-D action use 0.3 % of it."""
 
-# How each chunk continues the motion executed before it (`RFMPPolicy._continue_chunk`).
+# How each chunk continues the motion executed before it (`chunk_continuation.ContinuationSettings`).
 CONTINUATION_SETTINGS = (
     "episode_base_sample",
     "continuation_schedule",

@@ -1,6 +1,7 @@
 """Riemannian Flow Matching Policy (Braun, Jaquier, Rozo, Asfour: IROS 2024).
 
-The policy class is thin (history, action queue, input checks, EMA); `RFMPModel` owns the loss and the sampling.
+The policy class is LeRobot's adapter (history, action queue, input checks, EMA); `RFMPModel` owns the loss and the
+sampling, `chunk_continuation.ChunkContinuation` the continuation of each chunk and real-time chunking.
 """
 
 import contextvars
@@ -20,8 +21,8 @@ from safetensors.torch import load_file
 from torch import Tensor, nn
 
 from lerobot_rfmp.geometry.action_space import ActionSpace
-from lerobot_rfmp.geometry.chunk_continuation import blend_toward, prefix_weights, smooth_chunk
 from lerobot_rfmp.geometry.manifolds import factor_codes, spec_of_codes
+from lerobot_rfmp.policy.chunk_continuation import ChunkContinuation
 from lerobot_rfmp.policy.configuration_rfmp import SAMPLING_SETTINGS, RFMPConfig
 from lerobot_rfmp.policy.flow_matching import flow_matching_loss
 from lerobot_rfmp.policy.processor_rfmp import (
@@ -58,10 +59,6 @@ STRUCTURAL_SETTINGS = (
 # Added to the training generator's seed per process rank (the 64-bit golden ratio): two processes (up to 1024 ranks
 # apart) would share a seed only at updates more than 10^15 apart, so none draws what another one draws.
 _RANK_SEED_STRIDE = 0x9E3779B97F4A7C15
-# Rows between the new chunk's and the left-over's in LeRobot's RTC engine (`predict_action_chunk`).
-RTC_LEFT_OVER_OFFSET = 1
-# The most rows of the old plan that the refit continues under RTC at delays longer than `smoothing_past_steps`.
-RTC_PLAN_POINTS = 2
 # The batch key of LeRobot's frame index (`index`, consecutive within an episode, which LeRobot's processors pass
 # through): where `predict_action_chunk`'s batch holds it, it numbers the observation's control step
 # (`lerobot-rfmp-policy-server` sets it to the step LeRobot's async robot client stamps the observation with).
@@ -222,11 +219,9 @@ class RFMPPolicy(PreTrainedPolicy):
         # once per replan, takes the batch's control step (`FRAME_INDEX`) or, without one, counts the steps executed
         # in between under real-time chunking (`_chunk_frame`).
         self._frames: deque[int] = deque(maxlen=self.config.context_window + 1)
-        self._last_chunk: Tensor | None = None  # the last chunk `predict_action_chunk` returned
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
-        # What `select_action` has sent and still plans to send: each new chunk continues them.
-        self._executed: deque[Tensor] = deque(maxlen=max(1, self.config.smoothing_past_steps))
-        self._planned_tail: Tensor | None = None
+        # What has been sent and is still planned, which each new chunk continues.
+        self.continuation = ChunkContinuation(self.model.action_space.manifold, self.config, self._checked_chunk)
         self._episode_noise: Tensor | None = None
 
     def supports_rtc(self) -> bool:
@@ -286,13 +281,14 @@ class RFMPPolicy(PreTrainedPolicy):
         continues `prev_chunk_left_over` (real-time chunking, as LeRobot's RTC engine calls it).
 
         inference_delay: The rows of this chunk that are executed before it arrives (LeRobot's engine drops them):
-            rows 1 to `inference_delay` - 1 are the left-over's, the later ones move toward it by
-            `continuation_schedule` (`_continue_chunk`).
+            rows 0 to `inference_delay` - 1 become the left-over's, the later ones move toward it by
+            `continuation_schedule` (`chunk_continuation.ChunkContinuation`).
         prev_chunk_left_over: The previous chunk's actions not yet executed, in the policy's normalized action
-            space, (steps, action_dim) or (B, steps, action_dim), as LeRobot's RTC engine passes them: row i is
-            planned for the step of row i + 1 of the new chunk (`RTC_LEFT_OVER_OFFSET`), whose row 0 is the
-            observation's own step, executed already. Trailing all-zero rows are padding (LeRobot pads to the
-            execution horizon) and rows past the horizon are not used.
+            space, (steps, action_dim) or (B, steps, action_dim): row i is planned for the same control step as row
+            i of the new chunk, whose row 0 is the observation's own step (LeRobot's contract, as its
+            `RTCProcessor` reads it). Trailing all-zero rows are padding (LeRobot pads to the execution horizon)
+            and rows past the horizon are not used. LeRobot 0.6.1's engine passes its left-over one step later:
+            run it with `lerobot_rfmp.robots.rtc_left_over`, which aligns it.
 
         batch may hold the observation's control step as `"index"` (`FRAME_INDEX`, one integer for every row): the
         kept observations are then numbered by it, so that the context gap counts control steps however many of
@@ -301,25 +297,15 @@ class RFMPPolicy(PreTrainedPolicy):
         left_over = self._checked_left_over(prev_chunk_left_over, self._batch_size(batch), inference_delay)
         self._observe(batch, frame=self._chunk_frame(batch, left_over))
         chunk = self._predict_from_history(noise)
-        if left_over is None:
-            executed = self._start_of_motion(batch) if self._last_chunk is None else []
-        else:
-            # LeRobot's engine takes the left-over after the step of the observation has sent its action: row i of
-            # the left-over is planned for the step of row i + 1 of the new chunk. Row 0, that step's own, is
-            # executed already (the engine drops at least one row of every chunk but the first): it is the last
-            # chunk's row sent before the left-over when this policy made that chunk, else the new row is kept.
-            sent = self._rows_sent_before(left_over)
-            executed = list(sent[:, :-1].unbind(1))
-            first_row = sent[:, -1:] if sent.shape[1] else chunk[:, :RTC_LEFT_OVER_OFFSET]
-            left_over = torch.cat([first_row, left_over], dim=1)[:, : chunk.shape[1]]
-        self._last_chunk = self._checked_chunk(self._continue_chunk(chunk, left_over, inference_delay, executed))
-        return self._last_chunk
+        return self.continuation.continue_left_over(
+            chunk, left_over, inference_delay, lambda: self._start_of_motion(batch)
+        )
 
     def _chunk_frame(self, batch: dict[str, Tensor], left_over: Tensor | None) -> int:
         """The frame number of the observation `predict_action_chunk` is given: the batch's `FRAME_INDEX` where it
-        has one, else the last kept frame's plus `_steps_since_last_chunk` (0 for the first observation)."""
+        has one, else the last kept frame's plus the steps since the last chunk (0 for the first observation)."""
         if FRAME_INDEX not in batch:
-            return self._frames[-1] + self._steps_since_last_chunk(left_over) if self._frames else 0
+            return self._frames[-1] + self.continuation.steps_since_last_chunk(left_over) if self._frames else 0
         index = torch.as_tensor(batch[FRAME_INDEX]).flatten()
         integer = not (index.dtype.is_floating_point or index.dtype.is_complex or index.dtype == torch.bool)
         if not len(index) or not integer or (index != index[0]).any():
@@ -334,23 +320,6 @@ class RFMPPolicy(PreTrainedPolicy):
                 "reset() at the start of every episode."
             )
         return frame
-
-    def _steps_since_last_chunk(self, left_over: Tensor | None) -> int:
-        """Steps from the observation of the last chunk to this one: the rows of that chunk no longer left over
-        (LeRobot's RTC engine passes the rest), less the step being executed; 1 without a left-over (consecutive
-        calls, as `select_action` makes them)."""
-        if left_over is None or self._last_chunk is None:
-            return 1
-        return max(0, self._last_chunk.shape[1] - left_over.shape[1] - RTC_LEFT_OVER_OFFSET)
-
-    def _rows_sent_before(self, left_over: Tensor) -> Tensor:
-        """The rows of the last chunk this policy returned that were sent before `left_over` (B, L, D), the rest
-        of it, oldest first: (B, n, D); none (n = 0) if `left_over` is not the end of that chunk."""
-        last = self._last_chunk
-        sent = 0 if last is None or last.shape[0] != left_over.shape[0] else last.shape[1] - left_over.shape[1]
-        if sent < 1 or not torch.allclose(last[:, sent:], left_over, atol=1e-6, rtol=0):
-            return left_over[:, :0]
-        return last[:, :sent]
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
@@ -368,13 +337,12 @@ class RFMPPolicy(PreTrainedPolicy):
                         f"`n_action_steps` changed from {self._action_queue.maxlen} to {self.config.n_action_steps} "
                         "within an episode: call reset() first, the action queue is made there."
                     )
-            chunk = self._predict_from_history(noise)
-            executed = list(self._executed) or self._start_of_motion(batch)
-            chunk = self._checked_chunk(self._continue_chunk(chunk, self._planned_tail, 0, executed))
+            chunk = self.continuation.continue_queue(
+                self._predict_from_history(noise), self.config.n_action_steps, lambda: self._start_of_motion(batch)
+            )
             self._action_queue.extend(chunk[:, : self.config.n_action_steps].transpose(0, 1))
-            self._planned_tail = chunk[:, self.config.n_action_steps :]
         action = self._action_queue.popleft()
-        self._executed.append(action)
+        self.continuation.sent(action)
         return action
 
     def _start_of_motion(self, batch: dict[str, Tensor]) -> list[Tensor]:
@@ -389,52 +357,6 @@ class RFMPPolicy(PreTrainedPolicy):
                 "or pass --policy.start_from_state=false."
             )
         return [self._as_model_input(OBS_STATE, batch[OBS_STATE])]
-
-    def _continue_chunk(self, chunk: Tensor, left_over: Tensor | None, delay: int, executed: list[Tensor]) -> Tensor:
-        """The new chunk (B, horizon, D) continuing the previous plan, on the manifold (`chunk_continuation`).
-
-        Its first rows move along their geodesics toward the left-over's (B, L, D) by the soft mask of
-        `continuation_schedule` (rows before `delay` become the left-over's); then the chunk is refitted by a
-        polynomial of `smoothing_degree`, with the jerk penalty of `smoothing_jerk_weight`, through the last
-        `smoothing_past_steps` of the motion executed so far: the `executed` actions (each (B, D), oldest first)
-        followed by the left-over's first `delay` rows, in the tangent space at the last of those.
-        """
-        cfg = self.config
-        manifold = self.model.action_space.manifold
-        pinned = min(delay, left_over.shape[1]) if left_over is not None else 0  # rows executed during inference
-        if left_over is not None and left_over.shape[1]:
-            rows = left_over.shape[1]
-            weights = prefix_weights(delay, rows, rows, cfg.continuation_schedule)
-            chunk = torch.cat([blend_toward(manifold, chunk[:, :rows], left_over, weights), chunk[:, rows:]], dim=1)
-        if cfg.smoothing_degree is not None:
-            # The actions executed last: those sent before this chunk and, under RTC, the left-over's rows executed
-            # while it is computed. Only the last `smoothing_past_steps`: more would leave the fit no freedom to
-            # follow the new chunk (a cubic through four pinned rows is their extrapolation).
-            past_steps, jerk_weight = cfg.smoothing_past_steps, cfg.smoothing_jerk_weight
-            if delay > past_steps:
-                # Under RTC with a delay this long the known points are the old plan, planned before the last
-                # observation's effect: a fit through more of it than RTC_PLAN_POINTS followed the old plan's
-                # extrapolation and diverged (measured through lerobot-rollout and `experiments.rtc_emulation`).
-                past_steps = min(past_steps, RTC_PLAN_POINTS)
-                if pinned == (left_over.shape[1] if left_over is not None else 0):
-                    # The delay covers the whole left-over: with the jerk penalty too the fit diverged (8-action
-                    # chunks at a delay of 4 with a queue threshold of 4, 16-action ones at 9 with 8). While
-                    # left-over rows remain beyond the delay the penalty is stable and keeps the switch smooth
-                    # (16-action chunks at delays of 4 to 8): without it each switch kinked the motion.
-                    jerk_weight = 0.0
-            past = [*executed, *(left_over[:, :pinned].unbind(1) if pinned else ())]
-            past = past[-past_steps:] if past_steps else []
-            known = torch.stack(past, dim=1) if past else chunk[:, :0]
-            steps = torch.arange(pinned + 1 - len(past), pinned + 1)  # row i of the chunk is step i + 1
-            anchor = known[:, -1] if past else chunk[:, 0]
-            weights = torch.full(steps.shape, cfg.smoothing_past_weight)
-            # The rows executed during inference are known: the fit follows the new rows after them.
-            chunk = smooth_chunk(
-                manifold, chunk, anchor, known, steps, weights, cfg.smoothing_degree, pinned, jerk_weight
-            )
-        if pinned:
-            chunk = torch.cat([left_over[:, :pinned], chunk[:, pinned:]], dim=1)
-        return chunk
 
     def _checked_chunk(self, chunk: Tensor) -> Tensor:
         """The chunk the policy returns, after checking that it is finite and on the manifold (once per chunk)."""

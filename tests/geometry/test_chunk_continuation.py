@@ -142,26 +142,26 @@ def test_a_continued_chunk_follows_the_left_over_over_the_delay_and_stays_on_the
     left_over = random_points(spec, dim, 2, 5, generator=torch.Generator().manual_seed(3), dtype=torch.float32)
     chunk = policy.predict_action_chunk(observation(spec, dim), inference_delay=delay, prev_chunk_left_over=left_over)
     assert chunk.shape == (2, policy.config.horizon, dim)
-    # Row i of LeRobot's left-over is planned for row i + 1 of the new chunk: the executed rows 1 .. delay - 1.
-    assert torch.equal(chunk[:, 1:delay], left_over[:, : max(0, delay - 1)])
+    # Row i of the left-over is planned for row i of the new chunk (LeRobot's contract): the executed rows 0 .. delay - 1.
+    assert torch.equal(chunk[:, :delay], left_over[:, :delay])
     assert on_manifold(spec, chunk)
     # LeRobot's engine passes one unbatched left-over, zero-padded to its execution horizon.
     policy.reset()
     padded = torch.cat([left_over[0], torch.zeros(4, dim)])
     chunk = policy.predict_action_chunk(observation(spec, dim, 1), inference_delay=delay, prev_chunk_left_over=padded)
-    assert torch.equal(chunk[0, 1:delay], left_over[0, : max(0, delay - 1)]) and on_manifold(spec, chunk)
+    assert torch.equal(chunk[0, :delay], left_over[0, :delay]) and on_manifold(spec, chunk)
 
 
 @pytest.mark.parametrize(
     "delay,rows,penalized",
-    [(2, 6, True), (3, 3, True), (4, 6, True), (4, 4, True), (7, 8, True), (4, 3, False), (5, 2, False)],
+    [(2, 7, True), (3, 4, True), (4, 7, True), (4, 5, True), (7, 9, True), (4, 4, False), (5, 3, False)],
 )
 def test_under_rtc_the_refit_drops_the_jerk_penalty_only_where_a_long_delay_covers_the_left_over(
     delay, rows, penalized
 ):
     """Up to a delay of smoothing_past_steps, and beyond it while left-over rows remain after the delay, the penalty
-    smooths the switch; where a longer delay covers the whole left-over the refit continues RTC_PLAN_POINTS rows of
-    the old plan without it (with it the motion diverged)."""
+    smooths the switch; where a longer delay covers the whole left-over the refit continues
+    `ContinuationSettings.long_delay_past_steps` rows of the old plan without it (with it the motion diverged)."""
     generator = torch.Generator().manual_seed(3)
     left_over = random_points("euclidean", 2, 1, rows, generator=generator, dtype=torch.float32)
     chunks = []
@@ -171,8 +171,8 @@ def test_under_rtc_the_refit_drops_the_jerk_penalty_only_where_a_long_delay_cove
         torch.manual_seed(1)
         batch = observation("euclidean", 2, 1)
         chunks.append(policy.eval().predict_action_chunk(batch, inference_delay=delay, prev_chunk_left_over=left_over))
-    executed = min(delay, rows + 1)  # the rows executed during inference
-    assert torch.equal(chunks[0][:, 1:executed], chunks[1][:, 1:executed])
+    executed = min(delay, rows)  # the rows executed during inference
+    assert torch.equal(chunks[0][:, :executed], chunks[1][:, :executed])
     assert torch.allclose(chunks[0], chunks[1]) != penalized
 
 
@@ -190,12 +190,12 @@ def test_the_soft_mask_pulls_the_new_chunk_toward_the_left_over():
         return policy.predict_action_chunk(observation("sphere", 3, 1), prev_chunk_left_over=left_over)
 
     free, followed, blended = chunk("zeros"), chunk("ones"), chunk("linear")
-    torch.testing.assert_close(followed[:, 1:5], left_over)
-    torch.testing.assert_close(followed[:, 5:], free[:, 5:])
+    torch.testing.assert_close(followed[:, :4], left_over)
+    torch.testing.assert_close(followed[:, 4:], free[:, 4:])
     manifold = make_manifold("sphere", 3)
-    fractions = manifold.dist(free[:, 1:5], blended[:, 1:5]) / manifold.dist(free[:, 1:5], left_over)
-    # The linear mask over the 5 aligned rows (row 0, the observation's own step, keeps its weight 1 to itself).
-    torch.testing.assert_close(fractions[0], torch.tensor([4 / 6, 3 / 6, 2 / 6, 1 / 6]), atol=1e-4, rtol=0)
+    fractions = manifold.dist(free[:, :4], blended[:, :4]) / manifold.dist(free[:, :4], left_over)
+    # The linear mask over the 4 rows the left-over is aligned with, row i with the left-over's row i.
+    torch.testing.assert_close(fractions[0], torch.tensor([4 / 5, 3 / 5, 2 / 5, 1 / 5]), atol=1e-4, rtol=0)
 
 
 def test_select_action_continues_the_executed_motion_on_the_manifold():
@@ -206,7 +206,7 @@ def test_select_action_continues_the_executed_motion_on_the_manifold():
         actions.append(policy.select_action(batch))
     actions = torch.stack(actions, dim=1)
     assert on_manifold(POSE, actions)
-    assert len(policy._executed) == policy.config.smoothing_past_steps
+    assert len(policy.continuation.executed) == policy.config.smoothing_past_steps
 
 
 @pytest.mark.parametrize(
@@ -249,31 +249,31 @@ def test_real_time_chunking_counts_the_steps_executed_between_chunks():
     executed in between (the rows of the last chunk no longer left over), so the context gaps stay in frames."""
     policy = RFMPPolicy(config_on("sphere", 3)).eval()
     chunk = policy.predict_action_chunk(observation("sphere", 3, 1))
-    chunk = policy.predict_action_chunk(observation("sphere", 3, 1, seed=1), prev_chunk_left_over=chunk[0, 4:])
-    # Rows 0-3 are gone; row 3's step is being executed: 3 steps after the first observation.
+    chunk = policy.predict_action_chunk(observation("sphere", 3, 1, seed=1), prev_chunk_left_over=chunk[0, 3:])
+    # Rows 0-2 are gone; row 3 is planned for the observation's step: 3 steps after the first observation.
     assert list(policy._frames) == [0, 3]
     # Nothing executed since: the same frame, observed again, replaces the kept one.
-    policy.predict_action_chunk(observation("sphere", 3, 1, seed=2), prev_chunk_left_over=chunk[0, 1:])
+    policy.predict_action_chunk(observation("sphere", 3, 1, seed=2), prev_chunk_left_over=chunk[0])
     assert list(policy._frames) == [0, 3] and len(policy._history) == 2
 
 
 @pytest.mark.parametrize("spec,dim", SPACES)
 def test_real_time_chunking_continues_the_actions_sent_from_the_last_chunk(spec, dim):
-    """Under RTC the observation's own step (row 0) was executed with the last chunk's row before the left-over:
-    the continued chunk keeps that row and fits on from it, as `select_action` fits on from what it sent."""
+    """Under RTC the left-over's rows executed during inference (from row 0, the observation's own step) are kept,
+    and the refit continues the last chunk's rows sent before them, as `select_action` fits on from what it sent."""
     policy = RFMPPolicy(config_on(spec, dim, smoothing_jerk_weight=100.0)).eval()
     first = policy.predict_action_chunk(observation(spec, dim, 2))
     second = policy.predict_action_chunk(
-        observation(spec, dim, 2, seed=1), inference_delay=2, prev_chunk_left_over=first[:, 3:]
+        observation(spec, dim, 2, seed=1), inference_delay=2, prev_chunk_left_over=first[:, 2:]
     )
     torch.testing.assert_close(second[:, :2], first[:, 2:4], atol=0, rtol=0)
     assert on_manifold(spec, second)
-    # A left-over that is not the end of the policy's last chunk keeps the new row 0.
+    # A left-over that is not the end of the policy's last chunk: its executed rows are kept all the same.
     policy.reset()
     other = random_points(spec, dim, 2, 5, generator=torch.Generator().manual_seed(3), dtype=torch.float32)
     torch.manual_seed(0)
     chunk = policy.predict_action_chunk(observation(spec, dim, 2), inference_delay=2, prev_chunk_left_over=other)
-    assert torch.equal(chunk[:, 1], other[:, 0]) and not torch.equal(chunk[:, 0], other[:, 0])
+    assert torch.equal(chunk[:, :2], other[:, :2]) and not torch.equal(chunk[:, 2], other[:, 2])
 
 
 @pytest.mark.parametrize("spec,dim", SPACES)

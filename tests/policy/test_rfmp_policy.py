@@ -477,7 +477,7 @@ def test_a_chunk_that_is_not_finite_is_an_error_never_an_action(manifold):
         policy.select_action(frame)
     with pytest.raises(RuntimeError, match="weights or normalization statistics with NaN"):
         policy.predict_action_chunk(frame)
-    assert not policy._action_queue and policy._last_chunk is None
+    assert not policy._action_queue and policy.continuation.last_chunk is None
 
 
 def test_non_finite_dataset_statistics_are_refused_when_the_policy_or_its_processors_are_made():

@@ -1,0 +1,169 @@
+"""Chunk continuation and real-time chunking (RTC): what the policy has sent and still plans to send, and how each
+new chunk continues it on the manifold (the math: `lerobot_rfmp.geometry.chunk_continuation`).
+
+Two callers feed it. `RFMPPolicy.select_action` executes the first `n_action_steps` rows of each chunk: the next
+chunk continues the actions sent (`sent`) and the rows planned after them (`continue_queue`). A real-time chunking
+client (LeRobot's RTC engine, a user's loop) calls `predict_action_chunk(batch, inference_delay=d,
+prev_chunk_left_over=L)` with LeRobot's contract (`lerobot.policies.rtc.RTCProcessor`): row i of L is planned for
+the same control step as row i of the new chunk, whose row 0 is the observation's own step, and rows 0 to d - 1 are
+executed before the chunk arrives (`continue_left_over`). A client that counts otherwise aligns its left-over before
+it calls (LeRobot 0.6.1's engine: `lerobot_rfmp.robots.rtc_left_over`).
+"""
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import geoopt
+import torch
+from torch import Tensor
+
+from lerobot_rfmp.geometry.chunk_continuation import blend_toward, prefix_weights, smooth_chunk
+
+
+@dataclass(frozen=True)
+class ContinuationSettings:
+    """How a new chunk continues the previous plan (the config's fields, read at every chunk: they may change).
+
+    Args:
+        schedule: `continuation_schedule`, RTC's soft mask of the previous plan's weight per row.
+        degree: `smoothing_degree`, of the polynomial refit; None: no refit.
+        past_steps: `smoothing_past_steps`, the executed actions the refit continues.
+        past_weight: `smoothing_past_weight`, of each executed action's squared error in the refit.
+        jerk_weight: `smoothing_jerk_weight`, of the fitted motion's squared third differences.
+        long_delay_past_steps: The most points the refit continues at delays longer than `past_steps`: every point
+            it continues there is the old plan, planned before the last observation's effect, and a fit through more
+            of it followed the old plan's extrapolation and diverged (docs/smooth-motions.md).
+        covered_jerk_weight: The jerk weight at such a delay that covers the whole left-over (no row of the old plan
+            beyond the rows executed during inference): with the penalty the fit diverged there, while left-over rows
+            remain after the delay it keeps the switch smooth (`jerk_weight`).
+    """
+
+    schedule: str
+    degree: int | None
+    past_steps: int
+    past_weight: float
+    jerk_weight: float
+    long_delay_past_steps: int = 2
+    covered_jerk_weight: float = 0.0
+
+    @classmethod
+    def from_config(cls, config) -> "ContinuationSettings":
+        """The settings of an `RFMPConfig`."""
+        return cls(
+            schedule=config.continuation_schedule,
+            degree=config.smoothing_degree,
+            past_steps=config.smoothing_past_steps,
+            past_weight=config.smoothing_past_weight,
+            jerk_weight=config.smoothing_jerk_weight,
+        )
+
+    def refit_at(self, delay: int, covers_left_over: bool) -> tuple[int, float]:
+        """The executed points the refit continues and its jerk weight, for rows 0 to `delay` - 1 executed during
+        inference; `covers_left_over`: those are all the left-over's rows."""
+        if delay <= self.past_steps:
+            return self.past_steps, self.jerk_weight
+        jerk_weight = self.covered_jerk_weight if covers_left_over else self.jerk_weight
+        return min(self.past_steps, self.long_delay_past_steps), jerk_weight
+
+
+class ChunkContinuation:
+    """The state of one episode's continuation (`reset` at its start) and the continuation of each new chunk.
+
+    Args:
+        manifold: The action manifold.
+        config: The policy's `RFMPConfig`, whose continuation settings are read at every chunk.
+        check: Called with each continued chunk before it is kept; returns it (the policy's check that it is finite
+            and on the manifold, which raises otherwise).
+    """
+
+    def __init__(self, manifold: geoopt.Manifold, config, check: Callable[[Tensor], Tensor]):
+        self.manifold = manifold
+        self.config = config
+        self.check = check
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the episode's motion."""
+        # What `select_action` has sent (the last `smoothing_past_steps`) and still plans to send.
+        self.executed: deque[Tensor] = deque(maxlen=max(1, self.config.smoothing_past_steps))
+        self._planned_tail: Tensor | None = None
+        self.last_chunk: Tensor | None = None
+        """The last chunk `continue_left_over` returned."""
+
+    def sent(self, action: Tensor) -> None:
+        """Record the action (B, D) `select_action` sends."""
+        self.executed.append(action)
+
+    def continue_queue(self, chunk: Tensor, executed_rows: int, start_of_motion: Callable[[], list[Tensor]]) -> Tensor:
+        """The new chunk (B, horizon, D) of `select_action` continuing the actions sent and the rows planned after
+        them (or, at the start of an episode, `start_of_motion()`); its first `executed_rows` rows will be sent."""
+        executed = list(self.executed) or start_of_motion()
+        chunk = self.check(self._continue(chunk, self._planned_tail, 0, executed))
+        self._planned_tail = chunk[:, executed_rows:]
+        return chunk
+
+    def continue_left_over(
+        self, chunk: Tensor, left_over: Tensor | None, delay: int, start_of_motion: Callable[[], list[Tensor]]
+    ) -> Tensor:
+        """The new chunk (B, horizon, D) of a real-time chunking client continuing `left_over` (B, L, D), row i
+        planned for the step of the chunk's row i, the first `delay` rows executed before the chunk arrives (they
+        become the left-over's); without a left-over, the first chunk of an episode continues `start_of_motion()`.
+
+        The refit continues the motion executed so far: the rows of the last chunk returned that were sent before
+        the left-over (where the left-over is that chunk's end), then the left-over's first `delay` rows."""
+        if left_over is None:
+            executed = start_of_motion() if self.last_chunk is None else []
+        else:
+            executed = list(self._rows_sent_before(left_over).unbind(1))
+        self.last_chunk = self.check(self._continue(chunk, left_over, delay, executed))
+        return self.last_chunk
+
+    def steps_since_last_chunk(self, left_over: Tensor | None) -> int:
+        """Control steps from the observation of the last chunk returned to that of `left_over` (B, L, D): the rows
+        of that chunk before the left-over; 1 without a left-over (consecutive calls, as `select_action` makes
+        them)."""
+        if left_over is None or self.last_chunk is None:
+            return 1
+        return max(0, self.last_chunk.shape[1] - left_over.shape[1])
+
+    def _rows_sent_before(self, left_over: Tensor) -> Tensor:
+        """The rows of the last chunk returned that were sent before `left_over` (B, L, D), the rest of it, oldest
+        first: (B, n, D); none (n = 0) if `left_over` is not the end of that chunk."""
+        last = self.last_chunk
+        sent = 0 if last is None or last.shape[0] != left_over.shape[0] else last.shape[1] - left_over.shape[1]
+        if sent < 1 or not torch.allclose(last[:, sent:], left_over, atol=1e-6, rtol=0):
+            return left_over[:, :0]
+        return last[:, :sent]
+
+    def _continue(self, chunk: Tensor, left_over: Tensor | None, delay: int, executed: list[Tensor]) -> Tensor:
+        """The new chunk (B, horizon, D) continuing the previous plan, on the manifold.
+
+        Its first rows move along their geodesics toward the left-over's (B, L, D) by the soft mask of the
+        schedule (rows before `delay` become the left-over's); then the chunk is refitted by a polynomial, with the
+        jerk penalty, through the last points of the motion executed so far: the `executed` actions (each (B, D),
+        oldest first) followed by the left-over's first `delay` rows, in the tangent space at the last of those.
+        """
+        settings = ContinuationSettings.from_config(self.config)
+        rows = left_over.shape[1] if left_over is not None else 0
+        pinned = min(delay, rows)  # rows executed during inference
+        if rows:
+            weights = prefix_weights(delay, rows, rows, settings.schedule)
+            chunk = torch.cat([blend_toward(self.manifold, chunk[:, :rows], left_over, weights), chunk[:, rows:]], 1)
+        if settings.degree is not None:
+            # Only the last executed points: more would leave the fit no freedom to follow the new chunk (a cubic
+            # through four pinned rows is their extrapolation).
+            past_steps, jerk_weight = settings.refit_at(delay, covers_left_over=pinned == rows)
+            past = [*executed, *(left_over[:, :pinned].unbind(1) if pinned else ())]
+            past = past[-past_steps:] if past_steps else []
+            known = torch.stack(past, dim=1) if past else chunk[:, :0]
+            steps = torch.arange(pinned + 1 - len(past), pinned + 1)  # row i of the chunk is step i + 1
+            anchor = known[:, -1] if past else chunk[:, 0]
+            weights = torch.full(steps.shape, settings.past_weight)
+            # The rows executed during inference are known: the fit follows the new rows after them.
+            chunk = smooth_chunk(
+                self.manifold, chunk, anchor, known, steps, weights, settings.degree, pinned, jerk_weight
+            )
+        if pinned:
+            chunk = torch.cat([left_over[:, :pinned], chunk[:, pinned:]], dim=1)
+        return chunk
