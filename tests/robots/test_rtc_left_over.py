@@ -14,13 +14,16 @@ import time
 import lerobot.rollout.inference.rtc as rtc_engine
 import pytest
 import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.policies.rtc.action_queue import ActionQueue
 from lerobot.policies.rtc.configuration_rtc import RTCConfig
 from lerobot.processor import PolicyProcessorPipeline
 from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
 from lerobot.rollout.robot_wrapper import ThreadSafeRobot
-from lerobot.utils.constants import OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_STATE
 
+from lerobot_rfmp.policy.configuration_rfmp import RFMPConfig
+from lerobot_rfmp.policy.modeling_rfmp import RFMPPolicy
 from lerobot_rfmp.robots import LasaRobot, LasaRobotConfig
 from lerobot_rfmp.robots.rtc_left_over import ObservationStepActionQueue, use_observation_step_left_over
 
@@ -50,9 +53,31 @@ class ClockPolicy:
         return torch.stack([planned, torch.ones(HORIZON)], dim=-1)[None]
 
 
-def run_engine(tmp_path, periods: float) -> tuple[ClockPolicy, dict[int, float]]:
-    """`STEPS` control steps of the RTC engine on the robot (R^2) with a policy taking `periods` control periods per
-    chunk: the policy's calls and, per step, the step the action sent was planned for."""
+class RecordedRFMP:
+    """An (untrained) RFMP policy on R^2 that keeps each call's (k, inference_delay, chunk)."""
+
+    def __init__(self):
+        torch.manual_seed(0)
+        features = {"input_features": {OBS_STATE: PolicyFeature(FeatureType.STATE, (2,))}}
+        features["output_features"] = {ACTION: PolicyFeature(FeatureType.ACTION, (2,))}
+        config = RFMPConfig(manifold="euclidean", device="cpu", context_window=8, references_per_sample=4, **features)
+        self.policy = RFMPPolicy(config).eval()
+        self.calls: list[tuple[int, int, torch.Tensor]] = []
+
+    def reset(self) -> None:
+        self.policy.reset()
+        self.calls.clear()
+
+    def predict_action_chunk(self, batch, inference_delay=0, prev_chunk_left_over=None):
+        chunk = self.policy.predict_action_chunk(
+            {OBS_STATE: batch[OBS_STATE]}, inference_delay=inference_delay, prev_chunk_left_over=prev_chunk_left_over
+        )
+        self.calls.append((int(batch[STEP_KEY].flatten()[0]), inference_delay, chunk[0].clone()))
+        return chunk
+
+
+def run_engine(tmp_path, policy) -> dict[int, torch.Tensor]:
+    """`STEPS` control steps of the RTC engine with `policy` on the robot (R^2): the action sent at each step."""
     robot = LasaRobot(LasaRobotConfig(manifold="euclidean", calibration_dir=tmp_path))
     robot.connect()
     keys = list(robot.observation_features)
@@ -60,7 +85,6 @@ def run_engine(tmp_path, periods: float) -> tuple[ClockPolicy, dict[int, float]]
         OBS_STATE: {"dtype": "float32", "shape": (len(keys),), "names": keys},
         STEP_KEY: {"dtype": "float32", "shape": (1,), "names": ["step"]},
     }
-    policy = ClockPolicy(periods)
     engine = rtc_engine.RTCInferenceEngine(
         policy=policy,
         preprocessor=PolicyProcessorPipeline(steps=[]),
@@ -75,7 +99,7 @@ def run_engine(tmp_path, periods: float) -> tuple[ClockPolicy, dict[int, float]]
         device="cpu",
         rtc_queue_threshold=QUEUE_THRESHOLD,
     )
-    sent: dict[int, float] = {}
+    sent: dict[int, torch.Tensor] = {}
     engine.start()
     engine.resume()
     try:
@@ -86,12 +110,12 @@ def run_engine(tmp_path, periods: float) -> tuple[ClockPolicy, dict[int, float]]
             action = engine.get_action(None)
             if action is not None:
                 robot.send_action(dict(zip(keys, action.tolist(), strict=True)))
-                sent[step] = float(action[0])
+                sent[step] = action
             time.sleep(max(0.0, 1 / FPS - (time.perf_counter() - start)))
     finally:
         engine.stop()
         robot.disconnect()
-    return policy, sent
+    return sent
 
 
 def left_over_offsets(policy: ClockPolicy) -> list[int]:
@@ -145,7 +169,8 @@ def test_lerobots_engine_starts_its_left_over_one_step_after_the_observation(
     monkeypatch.setattr(rtc_engine, "ActionQueue", ActionQueue)
     if queue_class is ObservationStepActionQueue:
         use_observation_step_left_over()
-    policy, sent = run_engine(tmp_path, periods)
+    policy = ClockPolicy(periods)
+    sent = run_engine(tmp_path, policy)
     offsets = left_over_offsets(policy)
     assert len(offsets) >= 5, "the engine merged too few chunks to tell"
     # Two threads on a shared CPU: a step may fall between the engine's reads of the observation and the queue.
@@ -155,6 +180,26 @@ def test_lerobots_engine_starts_its_left_over_one_step_after_the_observation(
         planned = left_over[left_over[:, 1] != 0, 0]
         assert torch.equal(planned, planned[0] + torch.arange(len(planned)))
     # The engine drops the rows before the step the chunk arrives at: each step sends the action planned for it.
-    assert share([planned - step for step, planned in sent.items()], 0) >= 0.8, sent
+    assert share([int(action[0]) - step for step, action in sent.items()], 0) >= 0.8, sent
     # The delay counts the observation's own step and the steps executed during inference.
     assert share([delay for _, delay, _ in policy.calls[1:]], math.ceil(periods)) >= 0.8, policy.calls
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("queue_class,aligned", [(ActionQueue, False), (ObservationStepActionQueue, True)])
+def test_rfmps_rows_executed_during_inference_are_the_actions_sent_with_the_aligned_left_over(
+    queue_class, aligned, tmp_path, monkeypatch
+):
+    """RFMP keeps LeRobot's contract: rows 0 to d - 1 of a new chunk become the left-over's. Through the aligned
+    queue they are the actions the robot was sent at steps k to k + d - 1; through LeRobot's they are those of the
+    steps after."""
+    monkeypatch.setattr(rtc_engine, "ActionQueue", queue_class)
+    policy = RecordedRFMP()
+    sent = run_engine(tmp_path, policy)
+    matches = [
+        torch.allclose(chunk[:delay], torch.stack([sent[step + i] for i in range(delay)]))
+        for step, delay, chunk in policy.calls[1:]
+        if all(step + i in sent for i in range(delay))
+    ]
+    assert len(matches) >= 5, "the engine merged too few chunks to tell"
+    assert share(matches, aligned) >= 0.8, matches
