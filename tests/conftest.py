@@ -28,14 +28,15 @@ def sshape_dataset(tmp_path_factory) -> Callable[..., Path]:
 
 
 @pytest.fixture(scope="session")
-def rfmp_checkpoint(tmp_path_factory, sshape_dataset) -> Callable[[str], Path]:
-    """`rfmp_checkpoint(manifold)`: the `pretrained_model` of a 20-step `lerobot-train --policy.type=rfmp
-    --policy.manifold=MANIFOLD` on the state-only LASA Sshape of that manifold (untrained, but a real checkpoint),
-    trained on first use and shared by every test after it (tests only read it)."""
-    trained: dict[str, Path] = {}
+def rfmp_checkpoint(tmp_path_factory, sshape_dataset) -> Callable[..., Path]:
+    """`rfmp_checkpoint(manifold, *flags)`: the `pretrained_model` of a 20-step `lerobot-train --policy.type=rfmp
+    --policy.manifold=MANIFOLD` with the further `flags` on the state-only LASA Sshape of that manifold (untrained,
+    but a real checkpoint), trained on first use and shared by every test after it (tests only read it)."""
+    trained: dict[tuple[str, ...], Path] = {}
 
-    def get(manifold: str) -> Path:
-        if manifold not in trained:
+    def get(manifold: str, *flags: str) -> Path:
+        key = (manifold, *flags)
+        if key not in trained:
             output_dir = tmp_path_factory.mktemp("checkpoints") / f"rfmp_{manifold}"
             run(
                 BIN / "lerobot-train",
@@ -53,9 +54,10 @@ def rfmp_checkpoint(tmp_path_factory, sshape_dataset) -> Callable[[str], Path]:
                 "--num_workers=0",
                 "--wandb.enable=false",
                 f"--output_dir={output_dir}",
+                *flags,
             )
-            trained[manifold] = output_dir / "checkpoints" / "last" / "pretrained_model"
-        return trained[manifold]
+            trained[key] = output_dir / "checkpoints" / "last" / "pretrained_model"
+        return trained[key]
 
     return get
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers.commands import BIN, run
+from helpers.commands import BIN, lasa_eval, run
 
 DIMS = {"euclidean": 2, "sphere": 3}
 
@@ -44,19 +44,7 @@ def test_lerobot_train_then_lerobot_eval(manifold, rfmp_checkpoint, tmp_path):
     assert json.loads((checkpoint / "config.json").read_text())["manifold"] == manifold
 
     eval_dir = tmp_path / "eval"
-    run(
-        str(BIN / "lerobot-eval"),
-        f"--policy.path={checkpoint}",
-        "--env.type=lasa",
-        f"--env.manifold={manifold}",
-        "--env.episode_length=60",
-        "--eval.n_episodes=2",
-        "--eval.batch_size=2",
-        "--eval.use_async_envs=false",
-        "--policy.device=cpu",
-        f"--output_dir={eval_dir}",
-    )
-    info = json.loads((eval_dir / "eval_info.json").read_text())
+    info = lasa_eval(checkpoint, manifold, eval_dir, episodes=2, episode_length=60)
     successes = info["per_task"][0]["metrics"]["successes"]  # the environment's is_success at each episode's end
     assert info["overall"]["n_episodes"] == len(successes) == 2
     assert info["overall"]["pc_success"] == 100 * sum(successes) / 2
@@ -99,21 +87,8 @@ def test_visuomotor_lerobot_train_then_lerobot_eval_from_pixels(manifold, encode
     assert_checkpoint_acts_like_lerobots_own_load(checkpoint, manifold, {"observation.image": image})
     if manifold == "euclidean":
         return  # one evaluation from pixels: the pixel path of lerobot-eval does not depend on the encoder
-    eval_dir = tmp_path / "eval"
-    run(
-        str(BIN / "lerobot-eval"),
-        f"--policy.path={checkpoint}",
-        "--env.type=lasa",
-        f"--env.manifold={manifold}",
-        "--env.obs_type=pixels",
-        "--env.episode_length=12",
-        "--eval.n_episodes=1",
-        "--eval.batch_size=1",
-        "--eval.use_async_envs=false",
-        "--policy.device=cpu",
-        f"--output_dir={eval_dir}",
-    )
-    assert json.loads((eval_dir / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
+    info = lasa_eval(checkpoint, manifold, tmp_path / "eval", "--env.obs_type=pixels", episodes=1, episode_length=12)
+    assert info["overall"]["n_episodes"] == 1
 
 
 def assert_checkpoint_acts_like_lerobots_own_load(checkpoint: Path, manifold: str, images: dict | None = None) -> None:

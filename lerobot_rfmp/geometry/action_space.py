@@ -1,8 +1,8 @@
 """The action space of an RFMP policy: one object for everything that depends on the manifold of the actions.
 
-`ActionSpace` is built once from a manifold spec, the feature dimension and the base sigmas (`from_config` reads
-them from an `RFMPConfig`), and owns the geoopt manifold, the factor slices, the geodesic path, the base
-distribution, the on-manifold check, the solver rules and the sampler's call; the policy's states live on the same
+`ActionSpace` is built once from a manifold spec, the feature dimension, the base distribution's settings and the
+flow type (`from_config` reads them from an `RFMPConfig`), and owns the geoopt manifold, the factor slices, the
+probability path (RFMP's geodesic path or SRFMP's stable one), the base distribution, the on-manifold check, the solver rules and the sampler's call; the policy's states live on the same
 manifold. Nothing else needs the spec string.
 """
 
@@ -20,6 +20,9 @@ from lerobot_rfmp.geometry.ode_solvers import (
     check_solver,
     sample_flow,
 )
+from lerobot_rfmp.geometry.stable_flow import StableFlowClock, StableGeodesicPath
+
+FLOW_TYPES = ("rfmp", "srfmp")
 
 QUATERNION_SIZE = 4
 """A sphere factor of this many ambient dimensions (S^3) holds unit quaternions, where q and -q are one rotation."""
@@ -35,19 +38,37 @@ class ActionSpace:
         factors: ``(name, slice)`` of each factor of the last dimension (`factor_slices`).
         is_euclidean: Whether the manifold is R^dim itself (a `geoopt.Euclidean`; a product of Euclidean factors
             is not one).
-        path: The geodesic probability path on `manifold`.
+        flow_type: "rfmp" or "srfmp" (`FLOW_TYPES`).
+        path: The conditional probability path on `manifold`: the geodesic path of RFMP, or SRFMP's stable path
+            (`stable_flow.StableGeodesicPath`) parametrized by its pseudo-time.
         base_distribution: The base distribution p0 (`ManifoldBaseDistribution`).
         solvers: The ODE solvers that integrate on this manifold.
     """
 
-    def __init__(self, spec: str, dim: int, euclidean_sigma: float = 1.0, sphere_sigma: float = 0.5):
+    def __init__(
+        self,
+        spec: str,
+        dim: int,
+        flow_type: str = "rfmp",
+        stable_gains: tuple[float, float] = (2.5, 2.5),
+        **base_options,
+    ):
+        """`spec` and `dim` as the attributes; `stable_gains` are SRFMP's (lambda_x, lambda_tau), unused by RFMP;
+        `base_options` are the keyword arguments of `ManifoldBaseDistribution` (its sigmas and sphere distribution)."""
+        if flow_type not in FLOW_TYPES:
+            raise ValueError(f"`flow_type` must be one of {FLOW_TYPES}. Got '{flow_type}'.")
         self.spec = spec
         self.dim = dim
         self.factors = factor_slices(spec, dim)
         self.manifold = make_manifold(spec, dim)
         self.is_euclidean = is_euclidean(spec)
-        self.path = GeodesicProbabilityPath(self.manifold)
-        self.base_distribution = ManifoldBaseDistribution(spec, dim, euclidean_sigma, sphere_sigma)
+        self.flow_type = flow_type
+        self.path = (
+            GeodesicProbabilityPath(self.manifold)
+            if flow_type == "rfmp"
+            else StableGeodesicPath(self.manifold, *stable_gains)
+        )
+        self.base_distribution = ManifoldBaseDistribution(spec, dim, **base_options)
         self.solvers = ODE_SOLVERS if self.is_euclidean else FIXED_STEP_SOLVERS
         self.quaternion_slices = tuple(
             part for name, part in self.factors if name == "sphere" and part.stop - part.start == QUATERNION_SIZE
@@ -57,7 +78,13 @@ class ActionSpace:
     def from_config(cls, config) -> "ActionSpace":
         """The action space of an `RFMPConfig` with its manifold resolved and its action feature set."""
         return cls(
-            config.manifold, config.action_feature.shape[0], config.euclidean_base_sigma, config.sphere_base_sigma
+            config.manifold,
+            config.action_feature.shape[0],
+            config.flow_type,
+            (config.srfmp_position_gain, config.srfmp_time_gain),
+            euclidean_sigma=config.euclidean_base_sigma,
+            sphere_sigma=config.sphere_base_sigma,
+            sphere_distribution=config.sphere_base_distribution,
         )
 
     def check_solver(self, method: str) -> None:
@@ -93,9 +120,16 @@ class ActionSpace:
         return_trajectory: bool = False,
     ) -> torch.Tensor:
         """Integrate a learned field from base samples x0 on this manifold (`ode_solvers.sample_flow`) with the
-        solver settings `ode_solver`, `ode_steps`, `ode_atol` and `ode_rtol` of `settings` (an `RFMPConfig`)."""
+        solver settings `ode_solver`, `ode_steps`, `ode_atol` and `ode_rtol` of `settings` (an `RFMPConfig`), and for
+        SRFMP its gains and `srfmp_integration_time`."""
         solver = (settings.ode_solver, settings.ode_steps, settings.ode_atol, settings.ode_rtol)
-        return sample_flow(prepare_field, x0, self.manifold, *solver, return_trajectory)
+        return sample_flow(prepare_field, x0, self.manifold, *solver, return_trajectory, self.flow_clock(settings))
+
+    def flow_clock(self, settings) -> StableFlowClock | None:
+        """The stable flow's clock for the settings of an `RFMPConfig` (SRFMP), None for RFMP."""
+        if self.flow_type == "rfmp":
+            return None
+        return StableFlowClock(self.path.position_gain, self.path.time_gain, settings.srfmp_integration_time)
 
     def __repr__(self) -> str:
         return f"ActionSpace({self.spec!r}, dim={self.dim})"

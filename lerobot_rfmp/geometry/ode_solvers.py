@@ -8,15 +8,20 @@ solver of torchdyn, as in the RFMP paper, and only applies to Euclidean spaces (
 A fixed-step solve evaluates the field on a grid of times known in advance (`time_grid`) and names each time by its
 index in the grid, so that a field prepared for the grid (`GridVectorField`) finds its precomputed terms by index.
 `sample_flow` is the policy's sampler: it picks the solver path, the fused Euler steps on R^n included;
-`solve_flow` integrates any field ``v(t, x)``.
+`solve_flow` integrates any field ``v(t, x)``. Given the `StableFlowClock` of a stable flow (SRFMP,
+`geometry.stable_flow`), `sample_flow` steps in t by the clock's step sizes to its end time and evaluates the field at
+the pseudo-time tau(t) instead of t.
 """
 
 import functools
 from collections.abc import Callable
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import geoopt
 import torch
+
+if TYPE_CHECKING:
+    from lerobot_rfmp.geometry.stable_flow import StableFlowClock
 
 FIXED_STEP_SOLVERS = ("euler", "midpoint", "rk4")
 ODE_SOLVERS = (*FIXED_STEP_SOLVERS, "dopri5")
@@ -85,20 +90,34 @@ def _fixed_step(manifold: geoopt.Manifold, field, x: torch.Tensor, first: int, h
     return manifold.expmap(x, h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
 
 
-def _solve_fixed_step(field, x0, manifold, method: str, num_steps: int, return_trajectory: bool) -> torch.Tensor:
-    h, num_stage_times = 1.0 / num_steps, len(_STAGE_FRACTIONS[method])
+def stage_times(method: str, step_sizes: tuple[float, ...]) -> tuple[float, ...]:
+    """The times of the stages of steps of the given sizes from t = 0, in the order of `time_grid`."""
+    starts = [0.0]
+    for h in step_sizes[:-1]:
+        starts.append(starts[-1] + h)
+    return tuple(start + fraction * h for start, h in zip(starts, step_sizes) for fraction in _STAGE_FRACTIONS[method])
+
+
+def _uniform_steps(num_steps: int) -> tuple[float, ...]:
+    return (1.0 / num_steps,) * num_steps
+
+
+def _solve_fixed_step(field, x0, manifold, method: str, step_sizes, return_trajectory: bool) -> torch.Tensor:
+    num_stage_times = len(_STAGE_FRACTIONS[method])
     trajectory = [x0]
-    for k in range(num_steps):
+    for k, h in enumerate(step_sizes):
         trajectory.append(_fixed_step(manifold, field, trajectory[-1], k * num_stage_times, h, method))
     return torch.stack(trajectory) if return_trajectory else trajectory[-1]
 
 
-def _solve_dopri5(field: VectorField, x0: torch.Tensor, atol: float, rtol: float, return_trajectory: bool):
+def _solve_dopri5(
+    field: VectorField, x0: torch.Tensor, atol: float, rtol: float, return_trajectory: bool, end_time: float = 1.0
+):
     from torchdyn.numerics import odeint
 
     if return_trajectory:
         raise ValueError("`return_trajectory` needs a fixed-step solver: the steps of 'dopri5' are adaptive.")
-    t_span = torch.tensor([0.0, 1.0], device=x0.device, dtype=x0.dtype)
+    t_span = torch.tensor([0.0, end_time], device=x0.device, dtype=x0.dtype)
     _, trajectory = odeint(field, x0, t_span, solver="dopri5", atol=atol, rtol=rtol)
     return trajectory[-1]
 
@@ -130,7 +149,8 @@ def solve_flow(
     if method == "dopri5":
         return _solve_dopri5(field, x0, atol, rtol, return_trajectory)
     grid = time_grid(method, num_steps)
-    return _solve_fixed_step(lambda i, x: field(grid[i], x), x0, manifold, method, num_steps, return_trajectory)
+    steps = _uniform_steps(num_steps)
+    return _solve_fixed_step(lambda i, x: field(grid[i], x), x0, manifold, method, steps, return_trajectory)
 
 
 def sample_flow(
@@ -142,6 +162,7 @@ def sample_flow(
     atol: float,
     rtol: float,
     return_trajectory: bool = False,
+    clock: "StableFlowClock | None" = None,
 ) -> torch.Tensor:
     """Samples x(1) (or the trajectory, as in `solve_flow`) of a learned field from base samples x0 (N, ..., D).
 
@@ -149,24 +170,38 @@ def sample_flow(
         dopri5). On R^n Euler's method runs the field's fused `euler_solve`: x + h v needs no tangent projection and
         no exponential map. Every other path projects the field's output onto the tangent space, and the result
         onto the manifold.
+    clock: a stable flow's clock (SRFMP): the solve runs from t = 0 to the clock's end with its step sizes, and the
+        field is prepared for, and evaluated at, the pseudo-times tau(t); the fused Euler path is not taken. None
+        (RFMP): equal steps from t = 0 to 1, the field at t.
     """
     euclidean = isinstance(manifold, geoopt.Euclidean)
     check_solver(method, euclidean, manifold.name)
+    field_time = (lambda t: t) if clock is None else clock.pseudo_time
     if method == "dopri5":
         field = prepare_field(())
         chunk = _solve_dopri5(
-            lambda t, x: manifold.proju(x, field(x.flatten(1), float(t)).view_as(x)), x0, atol, rtol, return_trajectory
+            lambda t, x: manifold.proju(x, field(x.flatten(1), field_time(float(t))).view_as(x)),
+            x0,
+            atol,
+            rtol,
+            return_trajectory,
+            1.0 if clock is None else clock.integration_time,
         )
         return manifold.projx(chunk)
-    field = prepare_field(time_grid(method, num_steps))
-    if method == "euler" and euclidean and not return_trajectory:
+    if clock is None:
+        steps, grid = _uniform_steps(num_steps), time_grid(method, num_steps)
+    else:
+        steps = clock.step_sizes(num_steps)
+        grid = tuple(clock.pseudo_time(t) for t in stage_times(method, steps))
+    field = prepare_field(grid)
+    if method == "euler" and euclidean and not return_trajectory and clock is None:
         return field.euler_solve(x0.flatten(1)).view_as(x0)
     chunk = _solve_fixed_step(
         lambda i, x: manifold.proju(x, field.at_grid(x.flatten(1), i).view_as(x)),
         x0,
         manifold,
         method,
-        num_steps,
+        steps,
         return_trajectory,
     )
     return manifold.projx(chunk)

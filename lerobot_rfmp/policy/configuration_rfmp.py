@@ -9,6 +9,8 @@ from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+from lerobot_rfmp.geometry.action_space import FLOW_TYPES
+from lerobot_rfmp.geometry.base_distributions import SPHERE_BASE_DISTRIBUTIONS
 from lerobot_rfmp.geometry.chunk_continuation import PREFIX_SCHEDULES
 from lerobot_rfmp.geometry.manifolds import factor_slices, is_euclidean, parse_manifold_spec
 from lerobot_rfmp.geometry.ode_solvers import check_solver
@@ -49,6 +51,7 @@ SAMPLING_SETTINGS = (
     "ode_steps",
     "ode_atol",
     "ode_rtol",
+    "srfmp_integration_time",
     "manifold_atol",
     *CONTINUATION_SETTINGS,
 )
@@ -92,6 +95,9 @@ SETTING_INTERVALS = {
         (
             "euclidean_base_sigma",
             "sphere_base_sigma",
+            "srfmp_position_gain",
+            "srfmp_time_gain",
+            "srfmp_integration_time",
             "ode_atol",
             "ode_rtol",
             "manifold_atol",
@@ -202,6 +208,21 @@ class RFMPConfig(PreTrainedConfig):
             normalized units).
         sphere_base_sigma: Standard deviation of the wrapped Gaussian base distribution at the pole
             (0, ..., 0, 1) on sphere factors.
+        sphere_base_distribution: The base distribution on sphere factors: "wrapped_gaussian" (the default, RFMP's)
+            or "uniform" on the whole sphere, which the SRFMP paper (arXiv 2412.10855, Table VI) found better on the
+            sphere. `sampling_temperature` below 1 moves uniform base points toward the pole along their geodesics.
+        flow_type: "rfmp" (the default: the geodesic path, integrated from t = 0 to 1) or "srfmp", Stable RFMP
+            (Ding et al., IEEE T-RO 2025, arXiv 2412.10855; `lerobot_rfmp.geometry.stable_flow`): the flow's state
+            gets a pseudo-time tau with dynamics d tau / dt = srfmp_time_gain (1 - tau), the field is trained on
+            dx/dt = srfmp_position_gain Log_x(x1) and conditioned on tau, and the flow converges to the support of the
+            actions however long it is integrated (LaSalle's invariance principle), so that one or two steps, or a
+            solve past its end, still land on the data.
+        srfmp_position_gain: lambda_x of SRFMP, the rate at which the flow pulls x toward the data; the solve's first
+            step is 1 / lambda_x, with which one Euler step lands on the predicted chunk. The paper uses 2.5.
+        srfmp_time_gain: lambda_tau of SRFMP, the rate at which the pseudo-time tends to 1. The paper uses 2.5.
+        srfmp_integration_time: The time T at which an SRFMP solve ends: `ode_steps` - 1 equal steps follow the
+            first one (1 / srfmp_position_gain) up to T; one step ends at 1 / srfmp_position_gain. At least that first
+            step. May change at any time, as the other sampling settings.
         sampling_temperature: Scale of the base distribution's sigmas when sampling actions (training always draws
             from the full base distribution). 1 samples the learned distribution as the paper does; below 1 the
             starts lie nearer the base mean, where the field is best trained, so the chunks vary less from one replan
@@ -294,6 +315,13 @@ class RFMPConfig(PreTrainedConfig):
     # Base distribution.
     euclidean_base_sigma: float = 1.0
     sphere_base_sigma: float = 0.5
+    sphere_base_distribution: str = "wrapped_gaussian"
+
+    # Flow.
+    flow_type: str = "rfmp"
+    srfmp_position_gain: float = 2.5
+    srfmp_time_gain: float = 2.5
+    srfmp_integration_time: float = 1.0
 
     # Inference.
     sampling_temperature: float = 0.25
@@ -449,6 +477,13 @@ class RFMPConfig(PreTrainedConfig):
             raise ValueError(
                 f"`image_encoder_dtype` must be one of {IMAGE_ENCODER_DTYPES}. Got '{self.image_encoder_dtype}'."
             )
+        if self.flow_type not in FLOW_TYPES:
+            raise ValueError(f"`flow_type` must be one of {FLOW_TYPES}. Got '{self.flow_type}'.")
+        if self.sphere_base_distribution not in SPHERE_BASE_DISTRIBUTIONS:
+            raise ValueError(
+                f"`sphere_base_distribution` must be one of {SPHERE_BASE_DISTRIBUTIONS}. "
+                f"Got '{self.sphere_base_distribution}'."
+            )
         if self.training_recipe not in TRAINING_RECIPES:
             raise ValueError(f"`training_recipe` must be one of {TRAINING_RECIPES}. Got '{self.training_recipe}'.")
         if self.observation_stride is not None and self.context_window % self.observation_stride:
@@ -485,6 +520,12 @@ class RFMPConfig(PreTrainedConfig):
         if self.continuation_schedule not in PREFIX_SCHEDULES:
             raise ValueError(
                 f"`continuation_schedule` must be one of {PREFIX_SCHEDULES}. Got '{self.continuation_schedule}'."
+            )
+        first_step = 1 / self.srfmp_position_gain
+        if self.flow_type == "srfmp" and self.srfmp_integration_time < first_step:
+            raise ValueError(
+                f"`srfmp_integration_time` ({self.srfmp_integration_time}) must be at least the first step of an "
+                f"SRFMP solve, 1 / srfmp_position_gain = {first_step:.4g}."
             )
         # Before the manifold is known (`resolve_manifold`), only the solver's name can be checked.
         check_solver(self.ode_solver, self.manifold is None or is_euclidean(self.manifold), self.manifold)

@@ -1,4 +1,5 @@
-"""The Riemannian conditional flow-matching loss (RFMP paper, Eq. 5-6; Chen and Lipman, 2024)."""
+"""The Riemannian conditional flow-matching loss (RFMP paper, Eq. 5-6; Chen and Lipman, 2024), of RFMP's geodesic
+path or of SRFMP's stable path (`geometry.stable_flow`)."""
 
 from collections.abc import Callable
 
@@ -18,9 +19,10 @@ def flow_matching_loss(
     """The squared error of the learned velocity against the geodesic path's, averaged over the masked-in entries.
 
     velocity: the learned field v(x_t, t), tangent at x_t, for chunks (N, T, D) and times (N,).
-    action_space: the manifold of the actions, with its geodesic path and base distribution.
+    action_space: the manifold of the actions, with its probability path and base distribution.
     target: the data chunks x1 (N, T, D); mask: (N, T), the chunk steps that count.
-    Draws one base sample per chunk, copied into every step (paper, Sec. III-A), then one flow time per chunk.
+    Draws one base sample per chunk, copied into every step (paper, Sec. III-A), then one time per chunk, uniform in
+    [0, 1): RFMP's flow time, or SRFMP's pseudo-time tau, at which its stable path gives the point and the target.
     """
     num_samples = target.shape[0]
     x0 = action_space.base_distribution.sample(

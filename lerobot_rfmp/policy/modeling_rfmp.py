@@ -54,6 +54,10 @@ STRUCTURAL_SETTINGS = (
     "num_layers",
     "euclidean_base_sigma",
     "sphere_base_sigma",
+    "sphere_base_distribution",
+    "flow_type",
+    "srfmp_position_gain",
+    "srfmp_time_gain",
 )
 # Added to the training generator's seed per process rank (the 64-bit golden ratio): two processes (up to 1024 ranks
 # apart) would share a seed only at updates more than 10^15 apart, so none draws what another one draws.

@@ -1,5 +1,6 @@
 """Running the installed command-line tools as a user would: in a subprocess, offline, one intra-op thread."""
 
+import json
 import os
 import subprocess
 import sys
@@ -31,3 +32,24 @@ def run(
         f"{result.stdout[-3000:]}\n{result.stderr[-5000:]}"
     )
     return result.stdout + result.stderr
+
+
+def lasa_eval(
+    checkpoint: Path, manifold: str, output_dir: Path, *flags: str, episodes: int, episode_length: int
+) -> dict:
+    """Run `lerobot-eval` of a checkpoint on the LASA environment of `manifold` (in one process, on the CPU, with
+    further `flags`) and return its `eval_info.json`."""
+    run(
+        BIN / "lerobot-eval",
+        f"--policy.path={checkpoint}",
+        "--env.type=lasa",
+        f"--env.manifold={manifold}",
+        f"--env.episode_length={episode_length}",
+        f"--eval.n_episodes={episodes}",
+        f"--eval.batch_size={episodes}",
+        "--eval.use_async_envs=false",
+        "--policy.device=cpu",
+        f"--output_dir={output_dir}",
+        *flags,
+    )
+    return json.loads((output_dir / "eval_info.json").read_text())
