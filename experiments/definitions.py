@@ -171,6 +171,36 @@ def train_command(
     return command
 
 
+def lasa_eval_command(
+    checkpoint: Path,
+    shape: str,
+    manifold: str,
+    start: str,
+    n_episodes: int,
+    seed: int,
+    eval_dir: Path,
+    policy_overrides: dict | None = None,
+) -> list[str]:
+    """The `lerobot-eval` command of a checkpoint on the LASA environment: `n_episodes` from the `start` kind
+    ("demo" or "random") with `--seed`, on the CPU, in one process, with `--policy.KEY=VALUE` for each of
+    `policy_overrides`."""
+    return [
+        "lerobot-eval",
+        f"--policy.path={checkpoint}",
+        "--env.type=lasa",
+        f"--env.task={shape}",
+        f"--env.manifold={manifold}",
+        f"--env.start={start}",
+        f"--eval.n_episodes={n_episodes}",
+        f"--eval.batch_size={min(n_episodes, 10)}",
+        "--eval.use_async_envs=false",
+        "--policy.device=cpu",
+        f"--seed={seed}",
+        f"--output_dir={eval_dir}",
+        *(f"--policy.{key}={value}" for key, value in (policy_overrides or {}).items()),
+    ]
+
+
 def run_directory(output_dir: Path, experiment: Experiment, policy: str, seed: int) -> Path:
     """Where a reproduction run keeps its checkpoint, training time and `result.json`."""
     return output_dir / "runs" / experiment.name / policy / f"seed{seed}"

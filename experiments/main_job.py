@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.commands import run_command
-from experiments.definitions import CONFIGS_DIR, RANDOM_STARTS
+from experiments.definitions import CONFIGS_DIR, RANDOM_STARTS, lasa_eval_command
 from experiments.figures import plot_main_job_rollouts
 from experiments.tables import main_job_table
 from lerobot_rfmp.lasa import AVAILABLE_SHAPES
@@ -113,21 +113,7 @@ def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Pa
         if not (eval_dir / "eval_info.json").exists():
             shutil.rmtree(eval_dir, ignore_errors=True)
             timings[f"{name}_s"] = run_command(
-                [
-                    "lerobot-eval",
-                    f"--policy.path={checkpoint}",
-                    "--env.type=lasa",
-                    f"--env.task={shape}",
-                    f"--env.manifold={manifold}",
-                    f"--env.start={start}",
-                    f"--eval.n_episodes={n_episodes}",
-                    f"--eval.batch_size={min(n_episodes, 10)}",
-                    "--eval.use_async_envs=false",
-                    "--policy.device=cpu",
-                    f"--seed={seed}",
-                    f"--output_dir={eval_dir}",
-                ],
-                logs / f"{name}.log",
+                lasa_eval_command(checkpoint, shape, manifold, start, n_episodes, seed, eval_dir), logs / f"{name}.log"
             )
         info = json.loads((eval_dir / "eval_info.json").read_text())
         results.setdefault(f"pc_success_{start}_per_seed", []).append(info["overall"]["pc_success"])
