@@ -32,6 +32,8 @@ from experiments.definitions import (
 
 FLOW_TYPES = ("rfmp", "srfmp")
 FUNCTION_EVALUATIONS = (1, 2, 5, 10)
+# SRFMP also integrated past its end time of 1, as in the paper's Table VII: (function evaluations, end time).
+PAST_END = ((10, 1.6), (10, 3.0))
 EXPERIMENT = Experiment("Sshape", "sphere", horizon=16)
 DEMO_STARTS = 7
 TIMING_REPEATS = 20
@@ -52,20 +54,30 @@ def train_flow(flow_type: str, output_dir: Path, data_dir: Path, steps: int, see
     return {"checkpoint": str(checkpoint_path(run_dir)), "train_wall_s": json.loads(wall_time_file.read_text())}
 
 
-def evaluate_flow(flow_type: str, checkpoint: Path, function_evaluations: int, output_dir: Path) -> dict:
+def evaluate_flow(
+    flow_type: str, checkpoint: Path, function_evaluations: int, output_dir: Path, integration_time: float = 1.0
+) -> dict:
     """`lerobot-eval`'s success from the demonstration starts, the DTWD of the same rollouts run in this process and
-    the replan time, with `ode_steps` set to `function_evaluations`."""
+    the replan time, with `ode_steps` set to `function_evaluations` (and, past 1, SRFMP's `srfmp_integration_time`
+    to `integration_time`), unless the evaluation's `row.json` exists."""
     from experiments.evaluation import evaluate_rollouts, time_prediction_step
     from experiments.rollouts import load_policy
     from lerobot_rfmp.lasa import load_demonstrations
 
     overrides = {"ode_steps": function_evaluations}
-    eval_dir = output_dir / flow_type / f"eval_nfe{function_evaluations}"
+    name = f"nfe{function_evaluations}"
+    if integration_time != 1.0:
+        overrides["srfmp_integration_time"] = integration_time
+        name += f"_t{integration_time}"
+    eval_dir = output_dir / flow_type / f"eval_{name}"
+    row_file = eval_dir / "row.json"
+    if row_file.exists():
+        return json.loads(row_file.read_text())
     if not (eval_dir / "eval_info.json").exists():
         command = lasa_eval_command(
             checkpoint, EXPERIMENT.shape, EXPERIMENT.manifold, "demo", DEMO_STARTS, 0, eval_dir, overrides
         )
-        run_command(command, output_dir / "logs" / f"eval_{flow_type}_nfe{function_evaluations}.log")
+        run_command(command, output_dir / "logs" / f"eval_{flow_type}_{name}.log")
     info = json.loads((eval_dir / "eval_info.json").read_text())
     loaded = load_policy(checkpoint, overrides=overrides)
     demonstrations = load_demonstrations(EXPERIMENT.shape, EXPERIMENT.manifold)
@@ -74,14 +86,17 @@ def evaluate_flow(flow_type: str, checkpoint: Path, function_evaluations: int, o
     timing = time_prediction_step(
         loaded, shape=EXPERIMENT.shape, manifold=EXPERIMENT.manifold, obs_type="state", repeats=TIMING_REPEATS
     )
-    return {
+    row = {
         "function_evaluations": function_evaluations,
+        "integration_time": integration_time,
         "lerobot_eval_pc_success": info["overall"]["pc_success"],
         "rollouts_pc_success": 100 * float(np.mean(rollouts["is_success"])),
         "dtwd_mean": float(np.mean(dtwd)),
         "dtwd_median": float(np.median(dtwd)),
         "replan_ms": timing,
     }
+    row_file.write_text(json.dumps(row, indent=1))
+    return row
 
 
 def cpu_description() -> dict:
@@ -100,14 +115,14 @@ def cpu_description() -> dict:
 def write_page(results: dict, page: Path) -> None:
     """The Markdown page of a comparison's results."""
     cpu = results["cpu"]
-    rows = [
-        "| flow | NFE | success, lerobot-eval (%) | success, own rollouts (%) | DTWD median | DTWD mean | replan median (ms) |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    columns = ("flow", "NFE", "end time", "success, lerobot-eval (%)", "success, own rollouts (%)", "DTWD median")
+    columns += ("DTWD mean", "replan median (ms)")
+    rows = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for flow_type in FLOW_TYPES:
         for row in results["flows"][flow_type]["evaluations"]:
             rows.append(
-                f"| {flow_type.upper()} | {row['function_evaluations']} | {row['lerobot_eval_pc_success']:.0f} | "
+                f"| {flow_type.upper()} | {row['function_evaluations']} | {row.get('integration_time', 1.0):g} | "
+                f"{row['lerobot_eval_pc_success']:.0f} | "
                 f"{row['rollouts_pc_success']:.0f} | {row['dtwd_median']:.2f} | {row['dtwd_mean']:.2f} | "
                 f"{row['replan_ms']['median_ms']:.2f} |"
             )
@@ -123,7 +138,9 @@ def write_page(results: dict, page: Path) -> None:
         "which also gives the DTWD to the demonstration a rollout starts from (normalized coordinates, "
         "[Metrics](metrics.md)). The replan time is one `predict_action_chunk` at batch size 1 (median of "
         f"{TIMING_REPEATS}). SRFMP integrates to `srfmp_integration_time` 1 with a first step of "
-        "1 / `srfmp_position_gain` = 0.4."
+        "1 / `srfmp_position_gain` = 0.4; the rows with a later end time integrate SRFMP past it "
+        "(`--policy.srfmp_integration_time`), which RFMP's solve, fixed to [0, 1], does not do. Both flows sample "
+        "from the default wrapped Gaussian at the config's `sampling_temperature`."
     )
     machine = (
         f"Command: `{results['command']}`, {results['date']}; training: {training}. CPU: {cpu['model_name']} "
@@ -160,8 +177,9 @@ def main(argv: list[str] | None = None) -> None:
         results["flows"][flow_type] = train_flow(flow_type, args.output_dir, args.data_dir, args.steps, args.seed)
     for flow_type in FLOW_TYPES:
         checkpoint = Path(results["flows"][flow_type]["checkpoint"])
+        settings = [(nfe, 1.0) for nfe in FUNCTION_EVALUATIONS] + (list(PAST_END) if flow_type == "srfmp" else [])
         results["flows"][flow_type]["evaluations"] = [
-            evaluate_flow(flow_type, checkpoint, nfe, args.output_dir) for nfe in FUNCTION_EVALUATIONS
+            evaluate_flow(flow_type, checkpoint, nfe, args.output_dir, end) for nfe, end in settings
         ]
         args.results.parent.mkdir(parents=True, exist_ok=True)
         args.results.write_text(json.dumps(results, indent=1))

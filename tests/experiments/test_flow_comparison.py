@@ -41,4 +41,4 @@ def test_the_page_has_a_row_per_flow_and_function_evaluations_and_says_where_it_
     text = page.read_text()
     assert "`python scripts/compare_flows.py --steps 3`" in text and results["cpu"]["model_name"] in text
     assert text.count("| RFMP |") == text.count("| SRFMP |") == len(FUNCTION_EVALUATIONS)
-    assert "| SRFMP | 2 | 100 | 86 | 0.80 | 0.90 | 1.50 |" in text
+    assert "| SRFMP | 2 | 1 | 100 | 86 | 0.80 | 0.90 | 1.50 |" in text
