@@ -3,7 +3,8 @@
 `ActionSpace` is built once from a manifold spec, the feature dimension and the base sigmas (`from_config` reads
 them from an `RFMPConfig`), and owns the geoopt manifold, the factor slices, the geodesic path, the base
 distribution, the on-manifold check, the solver rules and the sampler's call; the policy's states live on the same
-manifold. Nothing else needs the spec string.
+manifold. Nothing else needs the spec string. The sampler integrates on `ChunkGeometry`: the same manifold's maps on
+flattened chunks, computed factor type by factor type.
 """
 
 from collections.abc import Callable
@@ -12,7 +13,13 @@ import torch
 
 from lerobot_rfmp.geometry.base_distributions import ManifoldBaseDistribution
 from lerobot_rfmp.geometry.geodesic_path import GeodesicProbabilityPath
-from lerobot_rfmp.geometry.manifolds import check_point_on_manifold, factor_slices, is_euclidean, make_manifold
+from lerobot_rfmp.geometry.manifolds import (
+    Sphere,
+    check_point_on_manifold,
+    factor_slices,
+    is_euclidean,
+    make_manifold,
+)
 from lerobot_rfmp.geometry.ode_solvers import (
     FIXED_STEP_SOLVERS,
     ODE_SOLVERS,
@@ -23,6 +30,56 @@ from lerobot_rfmp.geometry.ode_solvers import (
 
 QUATERNION_SIZE = 4
 """A sphere factor of this many ambient dimensions (S^3) holds unit quaternions, where q and -q are one rotation."""
+
+
+class ChunkGeometry:
+    """The manifold of an action space as the sampler integrates on it (`ode_solvers.SamplingGeometry`): the maps
+    of `ActionSpace.manifold` on points (..., dim), computed factor type by factor type.
+
+    The Euclidean factors of a product step together as x + h u on the whole point; only the sphere factors are cut
+    out and computed apart (`manifolds.Sphere`), written over their entries of the result. geoopt's product manifold
+    splits, reshapes and concatenates every factor in every map instead: at batch size 1 those operations cost more
+    than the field's evaluation.
+
+    Args:
+        spec: The manifold spec.
+        factors: ``(name, slice)`` of each factor of an action (`manifolds.factor_slices`).
+    """
+
+    def __init__(self, spec: str, factors: tuple[tuple[str, slice], ...]):
+        self.name = spec
+        self.is_euclidean = is_euclidean(spec)
+        self.sphere_parts = tuple(part for name, part in factors if name == "sphere")
+        self.is_sphere = len(factors) == 1 and bool(self.sphere_parts)  # one sphere: no factor to cut out
+        self._sphere = Sphere()
+
+    def step(self, x: torch.Tensor, u: torch.Tensor, h: float) -> torch.Tensor:
+        if self.is_sphere:
+            return self._sphere.expmap(x, h * u)
+        moved = torch.add(x, u, alpha=h)  # the Euclidean factors' step
+        for part in self.sphere_parts:
+            moved[..., part] = self._sphere.expmap(x[..., part], h * u[..., part])
+        return moved
+
+    def transp(self, x: torch.Tensor, y: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        return self._per_sphere(self._sphere.transp, v, x, y, v)
+
+    def proju(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        return self._per_sphere(self._sphere.proju, u, x, u)
+
+    def projx(self, x: torch.Tensor) -> torch.Tensor:
+        return self._per_sphere(self._sphere.projx, x, x)
+
+    def _per_sphere(self, sphere_map, euclidean_part: torch.Tensor, *points: torch.Tensor) -> torch.Tensor:
+        """`sphere_map` of `points` on the sphere factors, `euclidean_part` on the others (the identity there)."""
+        if self.is_sphere:
+            return sphere_map(*points)
+        if not self.sphere_parts:
+            return euclidean_part
+        result = euclidean_part.clone()
+        for part in self.sphere_parts:
+            result[..., part] = sphere_map(*(point[..., part] for point in points))
+        return result
 
 
 class ActionSpace:
@@ -49,6 +106,7 @@ class ActionSpace:
         self.path = GeodesicProbabilityPath(self.manifold)
         self.base_distribution = ManifoldBaseDistribution(spec, dim, euclidean_sigma, sphere_sigma)
         self.solvers = ODE_SOLVERS if self.is_euclidean else FIXED_STEP_SOLVERS
+        self.chunk_geometry = ChunkGeometry(spec, self.factors)
         self.quaternion_slices = tuple(
             part for name, part in self.factors if name == "sphere" and part.stop - part.start == QUATERNION_SIZE
         )
@@ -92,10 +150,11 @@ class ActionSpace:
         settings,
         return_trajectory: bool = False,
     ) -> torch.Tensor:
-        """Integrate a learned field from base samples x0 on this manifold (`ode_solvers.sample_flow`) with the
-        solver settings `ode_solver`, `ode_steps`, `ode_atol` and `ode_rtol` of `settings` (an `RFMPConfig`)."""
+        """Integrate a learned field from base samples x0 (N, horizon, dim) on this manifold (`ode_solvers.sample_flow`
+        on `chunk_geometry`) with the solver settings `ode_solver`, `ode_steps`, `ode_atol` and `ode_rtol` of
+        `settings` (an `RFMPConfig`)."""
         solver = (settings.ode_solver, settings.ode_steps, settings.ode_atol, settings.ode_rtol)
-        return sample_flow(prepare_field, x0, self.manifold, *solver, return_trajectory)
+        return sample_flow(prepare_field, x0, self.chunk_geometry, *solver, return_trajectory)
 
     def __repr__(self) -> str:
         return f"ActionSpace({self.spec!r}, dim={self.dim})"

@@ -1,14 +1,16 @@
 """Integrating a learned vector field from t = 0 (base sample) to t = 1 (data).
 
 Fixed-step solvers on any manifold step with the exponential map: ``euler``, ``midpoint`` and ``rk4``, where the
-velocities of the intermediate stages are brought back to the current point by geoopt's vector transport before
-they are combined (on R^d this is the classical Runge-Kutta method). ``dopri5`` is the adaptive Dormand-Prince
-solver of torchdyn, as in the RFMP paper, and only applies to Euclidean spaces (`check_solver`).
+velocities of the intermediate stages are brought back to the current point by vector transport before they are
+combined (on R^d this is the classical Runge-Kutta method). ``dopri5`` is the adaptive Dormand-Prince solver of
+torchdyn, as in the RFMP paper, and only applies to Euclidean spaces (`check_solver`).
 
 A fixed-step solve evaluates the field on a grid of times known in advance (`time_grid`) and names each time by its
 index in the grid, so that a field prepared for the grid (`GridVectorField`) finds its precomputed terms by index.
-`sample_flow` is the policy's sampler: it picks the solver path, the fused Euler steps on R^n included;
-`solve_flow` integrates any field ``v(t, x)``.
+Both entry points run the same steps (`_fixed_step`) on a `StepGeometry`: `solve_flow` integrates any field
+``v(t, x)`` on a geoopt manifold (`GeodesicSteps`), the general path; `sample_flow` is the policy's sampler, on the
+action space's own geometry of flattened chunks (`action_space.ChunkGeometry`), which computes the same maps factor
+type by factor type in few tensor operations.
 """
 
 import functools
@@ -23,6 +25,9 @@ ODE_SOLVERS = (*FIXED_STEP_SOLVERS, "dopri5")
 
 VectorField = Callable[[float | torch.Tensor, torch.Tensor], torch.Tensor]
 """``v(t, x) -> dx/dt``, tangent at ``x``; ``t`` is a float for the fixed-step solvers, a 0-dim tensor for dopri5."""
+GridField = Callable[[torch.Tensor, int], torch.Tensor]
+"""``v(x, index) -> dx/dt`` at the grid's time number ``index``, tangent at ``x``: the field a fixed-step solve
+evaluates at every stage, one callable (a term added to the field wraps it)."""
 
 # The distinct fractions of the step h at which the stages of a fixed-step method evaluate the field: rk4's two
 # middle stages both evaluate it at t + h / 2.
@@ -39,8 +44,28 @@ class GridVectorField(Protocol):
     def at_grid(self, x: torch.Tensor, index: int) -> torch.Tensor:
         """The field at the grid's time number `index`."""
 
-    def euler_solve(self, x0: torch.Tensor) -> torch.Tensor:
-        """x(1) by Euler's method on R^n with a step from each grid time to the next (the last one to 1)."""
+
+class StepGeometry(Protocol):
+    """The maps of a manifold that the solvers step with."""
+
+    def step(self, x: torch.Tensor, u: torch.Tensor, h: float) -> torch.Tensor:
+        """exp_x(h u): the point reached from x along the tangent vector u in a step of length h."""
+
+    def transp(self, x: torch.Tensor, y: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        """The tangent vector v at x transported to y."""
+
+
+class GeodesicSteps:
+    """The `StepGeometry` of a geoopt manifold: its exponential map and vector transport."""
+
+    def __init__(self, manifold: geoopt.Manifold):
+        self.manifold = manifold
+
+    def step(self, x: torch.Tensor, u: torch.Tensor, h: float) -> torch.Tensor:
+        return self.manifold.expmap(x, h * u)
+
+    def transp(self, x: torch.Tensor, y: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        return self.manifold.transp(x, y, v)
 
 
 def check_solver(method: str, euclidean: bool, manifold_name: str) -> None:
@@ -67,30 +92,29 @@ def time_grid(method: str, num_steps: int) -> tuple[float, ...]:
     return tuple(k * h + fraction * h for k in range(num_steps) for fraction in _STAGE_FRACTIONS[method])
 
 
-def _fixed_step(manifold: geoopt.Manifold, field, x: torch.Tensor, first: int, h: float, method: str):
-    """One step from x; `field(i, x)` is the velocity at grid time i, `first` the index of the step's start."""
+def _fixed_step(geometry: StepGeometry, field: GridField, x: torch.Tensor, first: int, h: float, method: str):
+    """One step from x; `field(x, i)` is the velocity at grid time i, `first` the index of the step's start."""
+    k1 = field(x, first)
     if method == "euler":
-        return manifold.expmap(x, h * field(first, x))
-    k1 = field(first, x)
+        return geometry.step(x, k1, h)
     if method == "midpoint":
-        x_mid = manifold.expmap(x, 0.5 * h * k1)
-        k2 = manifold.transp(x_mid, x, field(first + 1, x_mid))
-        return manifold.expmap(x, h * k2)
-    x2 = manifold.expmap(x, 0.5 * h * k1)
-    k2 = manifold.transp(x2, x, field(first + 1, x2))
-    x3 = manifold.expmap(x, 0.5 * h * k2)
-    k3 = manifold.transp(x3, x, field(first + 1, x3))
-    x4 = manifold.expmap(x, h * k3)
-    k4 = manifold.transp(x4, x, field(first + 2, x4))
-    return manifold.expmap(x, h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+        x_mid = geometry.step(x, k1, 0.5 * h)
+        return geometry.step(x, geometry.transp(x_mid, x, field(x_mid, first + 1)), h)
+    x2 = geometry.step(x, k1, 0.5 * h)
+    k2 = geometry.transp(x2, x, field(x2, first + 1))
+    x3 = geometry.step(x, k2, 0.5 * h)
+    k3 = geometry.transp(x3, x, field(x3, first + 1))
+    x4 = geometry.step(x, k3, h)
+    k4 = geometry.transp(x4, x, field(x4, first + 2))
+    return geometry.step(x, k1 + 2 * k2 + 2 * k3 + k4, h / 6)
 
 
-def _solve_fixed_step(field, x0, manifold, method: str, num_steps: int, return_trajectory: bool) -> torch.Tensor:
+def _solve_fixed_step(geometry: StepGeometry, field: GridField, x0, method: str, num_steps: int, trajectory: bool):
     h, num_stage_times = 1.0 / num_steps, len(_STAGE_FRACTIONS[method])
-    trajectory = [x0]
+    points = [x0]
     for k in range(num_steps):
-        trajectory.append(_fixed_step(manifold, field, trajectory[-1], k * num_stage_times, h, method))
-    return torch.stack(trajectory) if return_trajectory else trajectory[-1]
+        points.append(_fixed_step(geometry, field, points[-1], k * num_stage_times, h, method))
+    return torch.stack(points) if trajectory else points[-1]
 
 
 def _solve_dopri5(field: VectorField, x0: torch.Tensor, atol: float, rtol: float, return_trajectory: bool):
@@ -130,13 +154,28 @@ def solve_flow(
     if method == "dopri5":
         return _solve_dopri5(field, x0, atol, rtol, return_trajectory)
     grid = time_grid(method, num_steps)
-    return _solve_fixed_step(lambda i, x: field(grid[i], x), x0, manifold, method, num_steps, return_trajectory)
+    steps = GeodesicSteps(manifold)
+    return _solve_fixed_step(steps, lambda x, i: field(grid[i], x), x0, method, num_steps, return_trajectory)
+
+
+class SamplingGeometry(StepGeometry, Protocol):
+    """The geometry the sampler integrates on (`action_space.ChunkGeometry`): the solvers' maps, the tangent and
+    manifold projections, and whether it is R^n."""
+
+    is_euclidean: bool
+    name: str
+
+    def proju(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """u projected onto the tangent space at x."""
+
+    def projx(self, x: torch.Tensor) -> torch.Tensor:
+        """x projected onto the manifold."""
 
 
 def sample_flow(
     prepare_field: Callable[[tuple[float, ...]], GridVectorField],
     x0: torch.Tensor,
-    manifold: geoopt.Manifold,
+    geometry: SamplingGeometry,
     method: str,
     num_steps: int,
     atol: float,
@@ -146,27 +185,18 @@ def sample_flow(
     """Samples x(1) (or the trajectory, as in `solve_flow`) of a learned field from base samples x0 (N, ..., D).
 
     prepare_field: the field prepared for a time grid: called once, with the solver's `time_grid` (empty for
-        dopri5). On R^n Euler's method runs the field's fused `euler_solve`: x + h v needs no tangent projection and
-        no exponential map. Every other path projects the field's output onto the tangent space, and the result
-        onto the manifold.
+        dopri5); it takes and gives flattened points (N, state_dim). Its output is projected onto the tangent space
+        (except on R^n, where that is the identity and the solve runs on the flattened points throughout), the
+        result onto the manifold.
     """
-    euclidean = isinstance(manifold, geoopt.Euclidean)
-    check_solver(method, euclidean, manifold.name)
+    check_solver(method, geometry.is_euclidean, geometry.name)
     if method == "dopri5":
         field = prepare_field(())
-        chunk = _solve_dopri5(
-            lambda t, x: manifold.proju(x, field(x.flatten(1), float(t)).view_as(x)), x0, atol, rtol, return_trajectory
-        )
-        return manifold.projx(chunk)
-    field = prepare_field(time_grid(method, num_steps))
-    if method == "euler" and euclidean and not return_trajectory:
-        return field.euler_solve(x0.flatten(1)).view_as(x0)
-    chunk = _solve_fixed_step(
-        lambda i, x: manifold.proju(x, field.at_grid(x.flatten(1), i).view_as(x)),
-        x0,
-        manifold,
-        method,
-        num_steps,
-        return_trajectory,
-    )
-    return manifold.projx(chunk)
+        chunk = _solve_dopri5(lambda t, x: field(x.flatten(1), float(t)).view_as(x), x0, atol, rtol, return_trajectory)
+        return geometry.projx(chunk)
+    prepared = prepare_field(time_grid(method, num_steps))
+    if geometry.is_euclidean:
+        points = _solve_fixed_step(geometry, prepared.at_grid, x0.flatten(1), method, num_steps, return_trajectory)
+        return points.view(*points.shape[:-1], *x0.shape[1:])
+    field = lambda x, i: geometry.proju(x, prepared.at_grid(x.flatten(1), i).view_as(x))
+    return geometry.projx(_solve_fixed_step(geometry, field, x0, method, num_steps, return_trajectory))

@@ -22,6 +22,7 @@ from torch import Tensor, nn
 from lerobot_rfmp.geometry.action_space import ActionSpace
 from lerobot_rfmp.geometry.chunk_continuation import blend_toward, prefix_weights, smooth_chunk
 from lerobot_rfmp.geometry.manifolds import factor_codes, spec_of_codes
+from lerobot_rfmp.geometry.ode_solvers import solve_flow
 from lerobot_rfmp.policy.configuration_rfmp import SAMPLING_SETTINGS, RFMPConfig
 from lerobot_rfmp.policy.flow_matching import flow_matching_loss
 from lerobot_rfmp.policy.processor_rfmp import (
@@ -853,16 +854,28 @@ class RFMPModel(nn.Module):
         return_trajectory: return the chunks at every solver step, (ode_steps + 1, B, horizon, action_dim), from the
             base sample to the actions (fixed-step solvers only): the learned flow, as drawn in the paper's Fig. 1.
         """
-        cfg = self.config
         batch_size = reference.shape[0]
         if noise is None:
             noise = self.sample_base(batch_size, reference)
-        x0 = noise.repeat(1, cfg.horizon).view(batch_size, cfg.horizon, -1)
-        embedding = self.embed_observation_vector(reference, context, gap)
+        x0 = noise.repeat(1, self.config.horizon).view(batch_size, self.config.horizon, -1)
+        return self.sample_chunk(x0, self.embed_observation_vector(reference, context, gap), return_trajectory)
+
+    def sample_chunk(self, x0: Tensor, embedding: Tensor, return_trajectory: bool = False) -> Tensor:
+        """The chunk (B, horizon, action_dim) the flow takes the base chunk x0 (B, horizon, action_dim) to, for the
+        observation embedding (B, hidden_dim) (`embed_observation_vector`); or its trajectory (`generate_actions`)."""
         # The solver hands its time grid to the field, which prepares its time-dependent terms for it.
         return self.action_space.sample_flow(
-            lambda times: self.vector_field.condition_on(embedding, times),
-            x0,
-            cfg,
-            return_trajectory,
+            lambda times: self.vector_field.condition_on(embedding, times), x0, self.config, return_trajectory
         )
+
+    def reference_sample_chunk(self, x0: Tensor, embedding: Tensor, return_trajectory: bool = False) -> Tensor:
+        """`sample_chunk` by the general solver (`ode_solvers.solve_flow`) on the field's training forward
+        (`velocity`) and geoopt's manifold: the reference that the sampler is tested and timed against."""
+        cfg = self.config
+        manifold = self.action_space.manifold
+
+        def field(t, x: Tensor) -> Tensor:
+            return self.velocity(x, torch.full(x.shape[:1], float(t), device=x.device, dtype=x.dtype), embedding)
+
+        solver = (cfg.ode_solver, cfg.ode_steps, cfg.ode_atol, cfg.ode_rtol)
+        return manifold.projx(solve_flow(field, x0, manifold, *solver, return_trajectory=return_trajectory))

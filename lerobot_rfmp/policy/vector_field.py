@@ -129,10 +129,6 @@ class FoldedWeights:
         # The time-dependent biases of every layer at every prepared time: (times, hidden) per layer.
         per_layer = [bias + grid * time_weight for _, bias, time_weight in self.layers]
         self.first_biases_at_times = per_layer[0].unsqueeze(1)  # (times, 1, hidden), broadcast over the batch
-        # For `ConditionedVectorField.euler_solve`, which keeps x - t b_out instead of x: at time t the first layer
-        # then needs t b_out W_1 more in its bias.
-        output_bias_in_first = self.output[1] @ self.layers[0][0]
-        self.euler_first_biases_at_times = self.first_biases_at_times + grid.unsqueeze(-1) * output_bias_in_first
         # The biases of the layers after the first at each prepared time, by the time's index.
         self.hidden_biases_at_times = [[biases[i] for biases in per_layer[1:]] for i in range(len(times))]
 
@@ -154,7 +150,7 @@ class ConditionedVectorField:
         self.folded = folded
         self.condition = condition_embedding * folded.first_beta
 
-    @functools.cached_property  # on the first call at a prepared time: `euler_solve` prepares its own first biases
+    @functools.cached_property  # on the first call at a prepared time: dopri5 calls at other times only
     def _first_biases_at_times(self) -> tuple[torch.Tensor, ...]:
         return torch.add(self.folded.first_biases_at_times, self.condition).unbind(0)
 
@@ -173,21 +169,3 @@ class ConditionedVectorField:
         for (weight, _, _), bias in zip(self.folded.layers, [first_bias, *hidden_biases], strict=True):
             h = F.silu(torch.addmm(bias, h, weight), inplace=True)  # on addmm's fresh output: one allocation less
         return h
-
-    def euler_solve(self, x0: torch.Tensor) -> torch.Tensor:
-        """x(1) from x(0) (N, state_dim) by Euler's method on R^n, one step from each prepared time to the next
-        (the last one to 1): the Euler grid of the solver, as `MLPVectorField.condition_on` was given it.
-
-        Each step x + h (W_out a + b_out) is one `addmm` on y = x - t b_out, whose b_out W_1 term the first layer's
-        prepared biases hold; x(1) = y + b_out. A step is then one `addmm` and one `silu` per hidden layer and one
-        `addmm` for the output and the step, without the generic solver's scaling, projection and exponential map
-        and their Python wrappers, which cost about as much as the field at batch size 1.
-        """
-        times = self.folded.times
-        first_biases = torch.add(self.folded.euler_first_biases_at_times, self.condition).unbind(0)
-        steps = zip(times, (*times[1:], 1.0), first_biases, self.folded.hidden_biases_at_times, strict=True)
-        weight, bias = self.folded.output
-        y = x0
-        for t, next_t, first, hidden in steps:
-            y = torch.addmm(y, self._hidden(y, first, hidden), weight, alpha=next_t - t)
-        return y + bias

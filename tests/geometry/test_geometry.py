@@ -4,10 +4,11 @@ import geoopt
 import pytest
 import torch
 
+from lerobot_rfmp.geometry.action_space import ActionSpace
 from lerobot_rfmp.geometry.base_distributions import ManifoldBaseDistribution
 from lerobot_rfmp.geometry.geodesic_path import GeodesicProbabilityPath
 from lerobot_rfmp.geometry.manifolds import check_point_on_manifold, is_euclidean, make_manifold, parse_manifold_spec
-from lerobot_rfmp.geometry.ode_solvers import FIXED_STEP_SOLVERS, sample_flow, solve_flow, time_grid
+from lerobot_rfmp.geometry.ode_solvers import FIXED_STEP_SOLVERS, GeodesicSteps, sample_flow, solve_flow, time_grid
 
 SPECS = [("euclidean", 2), ("sphere", 3), ("euclidean:3,sphere:4,euclidean:1", 8)]
 
@@ -195,6 +196,19 @@ def test_a_fixed_step_solve_evaluates_the_field_at_its_time_grid_in_order(method
     assert grid[:: len(grid) // 4] == tuple(k / 4 for k in range(4))  # each step's first stage at its start
 
 
+@pytest.mark.parametrize("spec,dim", [*SPECS, ("sphere:3,euclidean:2,sphere:2", 7), ("euclidean:2,euclidean:1", 3)])
+def test_the_sampler_s_geometry_computes_the_maps_of_the_manifold(spec, dim):
+    manifold, geometry = make_manifold(spec, dim), ActionSpace(spec, dim).chunk_geometry
+    x, y = random_points(spec, dim, 12, seed=0).view(3, 4, dim), random_points(spec, dim, 12, seed=1).view(3, 4, dim)
+    u, v = manifold.proju(x, torch.randn_like(x)), manifold.proju(y, torch.randn_like(y))
+    ambient = torch.randn_like(x)
+    assert geometry.is_euclidean == isinstance(manifold, geoopt.Euclidean)
+    torch.testing.assert_close(geometry.step(x, u, 0.3), GeodesicSteps(manifold).step(x, u, 0.3))
+    torch.testing.assert_close(geometry.transp(y, x, v), manifold.transp(y, x, v))
+    torch.testing.assert_close(geometry.proju(x, ambient), manifold.proju(x, ambient))
+    torch.testing.assert_close(geometry.projx(1.5 * x), manifold.projx(1.5 * x))
+
+
 class RecordingField:
     """A `GridVectorField` that records how the sampler calls it and does not move the points."""
 
@@ -208,10 +222,6 @@ class RecordingField:
     def at_grid(self, x, index):
         self.calls.append(("grid", index))
         return torch.zeros_like(x)
-
-    def euler_solve(self, x0):
-        self.calls.append(("fused euler",))
-        return x0
 
 
 def recording_fields():
@@ -228,17 +238,24 @@ def recording_fields():
 @pytest.mark.parametrize(
     "spec,method,trajectory,calls",
     [
-        ("euclidean", "euler", False, [("fused euler",)]),
-        ("euclidean", "euler", True, [("grid", i) for i in range(3)]),  # the fused steps keep no trajectory
+        ("euclidean", "euler", False, [("grid", i) for i in range(3)]),
+        ("euclidean", "euler", True, [("grid", i) for i in range(3)]),
+        (
+            "euclidean:1,sphere:2",
+            "rk4",
+            True,
+            [("grid", i) for k in range(3) for i in (3 * k, 3 * k + 1, 3 * k + 1, 3 * k + 2)],
+        ),
         ("sphere", "euler", False, [("grid", i) for i in range(3)]),
         ("sphere", "midpoint", False, [("grid", i) for i in range(6)]),
         ("sphere", "rk4", False, [("grid", i) for k in range(3) for i in (3 * k, 3 * k + 1, 3 * k + 1, 3 * k + 2)]),
     ],
 )
-def test_the_sampler_picks_the_solver_path_and_names_the_grid_times_by_index(spec, method, trajectory, calls):
+def test_the_sampler_names_the_grid_times_by_index(spec, method, trajectory, calls):
     prepare, fields = recording_fields()
-    x0 = torch.nn.functional.normalize(torch.ones(2, 4, 3), dim=-1)  # 2 chunks of 4 points on S^2 or in R^3
-    result = sample_flow(prepare, x0, make_manifold(spec, 3), method, 3, 1e-4, 1e-4, return_trajectory=trajectory)
+    x0 = torch.tensor([0.0, 0.6, 0.8]).repeat(2, 4, 1)  # 2 chunks of 4 points on every manifold here
+    geometry = ActionSpace(spec, 3).chunk_geometry
+    result = sample_flow(prepare, x0, geometry, method, 3, 1e-4, 1e-4, return_trajectory=trajectory)
     assert len(fields) == 1 and fields[0].grid == time_grid(method, 3) and fields[0].calls == calls
     assert result.shape == ((4,) if trajectory else ()) + x0.shape
     torch.testing.assert_close(result[-1] if trajectory else result, x0)
@@ -246,10 +263,11 @@ def test_the_sampler_picks_the_solver_path_and_names_the_grid_times_by_index(spe
 
 def test_the_sampler_runs_dopri5_at_any_time_on_r_n_only():
     prepare, fields = recording_fields()
-    sample_flow(prepare, torch.zeros(2, 4, 3), make_manifold("euclidean", 3), "dopri5", 3, 1e-4, 1e-4)
+    sample_flow(prepare, torch.zeros(2, 4, 3), ActionSpace("euclidean", 3).chunk_geometry, "dopri5", 3, 1e-4, 1e-4)
     assert fields[0].grid == () and {call[0] for call in fields[0].calls} == {"time"}
     with pytest.raises(ValueError, match="only integrates on Euclidean spaces"):
-        sample_flow(prepare, torch.tensor([[0.0, 0.0, 1.0]]), make_manifold("sphere", 3), "dopri5", 3, 1e-4, 1e-4)
+        sphere = ActionSpace("sphere", 3).chunk_geometry
+        sample_flow(prepare, torch.tensor([[0.0, 0.0, 1.0]]), sphere, "dopri5", 3, 1e-4, 1e-4)
     assert is_euclidean("euclidean") and not is_euclidean("sphere") and not is_euclidean("euclidean:2,euclidean:1")
 
 

@@ -9,8 +9,6 @@ from lerobot.configs import PreTrainedConfig
 from lerobot.configs.types import FeatureType, PolicyFeature
 from safetensors.torch import load_file, save_file
 
-from lerobot_rfmp.geometry.manifolds import make_manifold
-from lerobot_rfmp.geometry.ode_solvers import solve_flow, time_grid
 from lerobot_rfmp.policy.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.policy.modeling_rfmp import MANIFOLD_BUFFER, RFMPPolicy
 from lerobot_rfmp.policy.processor_rfmp import make_rfmp_pre_post_processors
@@ -315,26 +313,6 @@ def test_the_sampler_s_conditioned_field_equals_the_training_forward():
     for t in (0.0, 0.35, 1.0):  # any time, computed on the call
         expected = field(x, torch.full((6, 1), t), embedding)
         torch.testing.assert_close(conditioned(x, t), expected, atol=1e-5, rtol=1e-5)
-
-
-@pytest.mark.parametrize("num_steps", [1, 3, 10])
-def test_the_euclidean_euler_sampler_equals_euler_steps_of_the_training_forward(num_steps):
-    torch.manual_seed(num_steps)
-    field = MLPVectorField(state_dim=16, condition_dim=9, hidden_dim=32, num_layers=4)
-    for parameter in field.parameters():  # an output bias far from 0, which the fast path moves out of the loop
-        parameter.data.normal_(0, 0.3)
-    x0, condition = torch.randn(5, 16), torch.randn(5, 9)
-    with torch.no_grad():
-        embedding = field.embed_condition(condition)
-        expected = solve_flow(
-            lambda t, x: field(x, torch.full((5, 1), float(t)), embedding),
-            x0,
-            make_manifold("euclidean", 16),
-            "euler",
-            num_steps,
-        )
-        solved = field.condition_on(embedding, time_grid("euler", num_steps)).euler_solve(x0)
-    torch.testing.assert_close(solved, expected, atol=1e-5, rtol=1e-5)
 
 
 def test_the_sampler_s_folded_weights_follow_every_parameter_update():
