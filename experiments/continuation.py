@@ -124,30 +124,21 @@ def _means(metrics: list[dict]) -> dict[str, float]:
     }
 
 
-def time_replans(checkpoint: Path, shape: str, manifold: str, repeats: int = 200) -> dict[str, float]:
-    """Median milliseconds of one `predict_action_chunk` at batch size 1 on the environment's first observation:
-    as sampled, and continuing a left-over of 4 steps with an inference delay of 2 (blend + refit)."""
-    import torch
-
+def replan_times(checkpoint: Path, shape: str, manifold: str, rounds: int = 200) -> dict[str, float]:
+    """Median milliseconds of one `predict_action_chunk` at batch size 1 on the environment's first observation: as
+    sampled, and continuing a left-over with an inference delay (blend + refit), timed in turns
+    (`inference_timing.time_replans`)."""
     from experiments.evaluation import first_observation, observation_frame
+    from experiments.inference_timing import time_replans
     from experiments.rollouts import load_policy
 
     observation = first_observation(shape, manifold)
-    medians = {}
+    policies = {}
     for label, overrides in (("plain", VARIANTS[BEFORE]), ("continued", VARIANTS[DEFAULT])):
         loaded = load_policy(checkpoint, overrides=overrides)
-        batch = observation_frame(loaded, observation)
-        policy = loaded.policy
-        with torch.inference_mode():
-            left_over = policy.predict_action_chunk(batch)[0, 4:]
-            kwargs = {"inference_delay": 2, "prev_chunk_left_over": left_over} if label == "continued" else {}
-            seconds = []
-            for _ in range(repeats):
-                tic = time.perf_counter()
-                policy.predict_action_chunk(batch, **kwargs)
-                seconds.append(time.perf_counter() - tic)
-        medians[f"{label}_ms"] = 1e3 * float(np.median(seconds))
-    return medians
+        policies[label] = (loaded.policy, observation_frame(loaded, observation))
+    timings = time_replans(policies, rounds=rounds, continued=("continued",))
+    return {f"{label}_ms": timing.median_ms for label, timing in timings.items()}
 
 
 def plot_before_after(rows: list[dict], path: Path, temperature: float = 0.25) -> None:
@@ -216,7 +207,7 @@ def main(argv: list[str] | None = None) -> None:
     runs = dict(args.run)
     variants = {name: VARIANTS[name] for name in args.variants}
     rows = compare(runs, args.temperatures, variants, draws=args.draws)
-    timings = {name: time_replans(*run) for name, run in runs.items()}
+    timings = {name: replan_times(*run) for name, run in runs.items()}
     print("\nOne replan at batch size 1, median ms (plain / continued):")
     for name, timing in timings.items():
         print(f"  {name}: {timing['plain_ms']:.2f} / {timing['continued_ms']:.2f}")

@@ -8,6 +8,7 @@ every policy.
 """
 
 import time
+from collections.abc import Collection
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -15,6 +16,11 @@ import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import OBS_IMAGES
 from torch import Tensor
+
+# How `time_replans` continues a chunk: the rows of the last chunk not yet executed, as LeRobot's real-time chunking
+# engine passes them, and the rows executed while the next one is computed.
+CONTINUED_LEFT_OVER_START = 4
+CONTINUED_DELAY = 2
 
 
 @dataclass
@@ -82,12 +88,12 @@ def _prepared_batch(policy: PreTrainedPolicy, observation: dict[str, Tensor], wa
     return batch
 
 
-def _timed_call(policy: PreTrainedPolicy, batch: dict[str, Tensor], device: torch.device) -> float:
+def _timed_call(policy: PreTrainedPolicy, batch: dict[str, Tensor], device: torch.device, **arguments) -> float:
     """Milliseconds of one `predict_action_chunk` call (bracketed by `torch.cuda.synchronize` on CUDA)."""
     call_batch = dict(batch)
     _synchronize(device)
     start = time.perf_counter()
-    policy.predict_action_chunk(call_batch)
+    policy.predict_action_chunk(call_batch, **arguments)
     _synchronize(device)
     return 1000.0 * (time.perf_counter() - start)
 
@@ -133,16 +139,25 @@ def time_action_chunks(
     return _summary(times_ms, warmup)
 
 
-def time_action_chunks_in_turns(
-    policies: dict[str, tuple[PreTrainedPolicy, dict[str, Tensor]]], rounds: int = 50, warmup: int = 5
+def time_replans(
+    policies: dict[str, tuple[PreTrainedPolicy, dict[str, Tensor]]],
+    rounds: int = 50,
+    warmup: int = 5,
+    continued: Collection[str] = (),
 ) -> dict[str, InferenceTiming]:
-    """Time several policies' `predict_action_chunk` in turns, each on its own observation (`time_action_chunks`'s
-    preparation, then `warmup` untimed calls): in each of `rounds` rounds every policy makes one untimed call, so
-    that its weights are back in the caches after the others' calls, then one timed call. All of them are then timed
-    over the same minutes, under the same load and CPU clock: on a shared machine these drift by up to a factor of
-    2 over seconds to minutes, and a ratio of timings made one after the other moves with them.
+    """Time several policies' replans (`predict_action_chunk`) in turns, each on its own observation
+    (`time_action_chunks`'s preparation, then `warmup` untimed calls): in each of `rounds` rounds every policy makes one
+    untimed call, so that its weights are back in the caches after the others' calls, then one timed call. All of them
+    are then timed over the same minutes, under the same load and CPU clock: on a shared machine these drift by up to a
+    factor of 2 over seconds to minutes, and a ratio of timings made one after the other moves with them.
 
-    policies: name -> (policy, one frame as for `time_action_chunks`).
+    Args:
+        policies: name -> (policy, one frame as for `time_action_chunks`).
+        rounds: Timed calls per policy.
+        warmup: Untimed calls per policy after its preparation.
+        continued: The names of policies that replan as under real-time chunking: every call continues the left-over
+            of the chunk of the last untimed preparation call (its rows from `CONTINUED_LEFT_OVER_START` on) with
+            an inference delay of `CONTINUED_DELAY` (the policy must support it: `supports_rtc`).
     """
     if rounds < 1 or warmup < 0:
         raise ValueError(f"Need rounds >= 1 and warmup >= 0. Got rounds={rounds}, warmup={warmup}.")
@@ -150,10 +165,17 @@ def time_action_chunks_in_turns(
     devices = {name: _device(frame) for name, (_, frame) in policies.items()}
     with torch.inference_mode():
         batches = {name: _prepared_batch(policy, frame, warmup) for name, (policy, frame) in policies.items()}
+        arguments = {name: {} for name in policies}
+        for name in continued:
+            chunk = policies[name][0].predict_action_chunk(dict(batches[name]))
+            arguments[name] = {
+                "inference_delay": CONTINUED_DELAY,
+                "prev_chunk_left_over": chunk[0, CONTINUED_LEFT_OVER_START:],
+            }
         for _ in range(rounds):
             for name, (policy, _) in policies.items():
-                policy.predict_action_chunk(dict(batches[name]))
-                times_ms[name].append(_timed_call(policy, batches[name], devices[name]))
+                policy.predict_action_chunk(dict(batches[name]), **arguments[name])
+                times_ms[name].append(_timed_call(policy, batches[name], devices[name], **arguments[name]))
     return {name: _summary(times, warmup) for name, times in times_ms.items()}
 
 

@@ -175,12 +175,12 @@ def evaluate(task: str, policy: str, seeds: list[int], run_dir: Path, budget: Me
     }
 
 
-def time_replans(task: str, checkpoints: dict[str, Path], budget: MetaWorldBudget) -> dict[str, dict]:
+def time_task_replans(task: str, checkpoints: dict[str, Path], budget: MetaWorldBudget) -> dict[str, dict]:
     """Each policy's replanning time at batch size 1, in this one process, on the first observation of the first
-    evaluation episode: the policies in turns (`time_action_chunks_in_turns`, `timing_repeats` rounds), so that a
+    evaluation episode: the policies in turns (`inference_timing.time_replans`, `timing_repeats` rounds), so that a
     ratio of their times does not move with the machine's load."""
     from experiments.evaluation import observation_frame
-    from experiments.inference_timing import time_action_chunks_in_turns
+    from experiments.inference_timing import time_replans
     from experiments.rollouts import load_policy
     from lerobot_rfmp.envs.metaworld_env import MetaWorldStateEnv
 
@@ -191,7 +191,7 @@ def time_replans(task: str, checkpoints: dict[str, Path], budget: MetaWorldBudge
         env.close()
         loaded = load_policy(checkpoint, "cpu", overrides=sampling_settings(policy))
         prepared[policy] = (loaded.policy, observation_frame(loaded, observation))
-    timings = time_action_chunks_in_turns(prepared, rounds=budget.timing_repeats, warmup=3)
+    timings = time_replans(prepared, rounds=budget.timing_repeats, warmup=3)
     return {
         policy: {
             **{key: value for key, value in timing.to_dict().items() if key != "times_ms"},
@@ -221,7 +221,7 @@ def run_task(task: str, policies: list[str], output_dir: Path, budget: MetaWorld
             "batch_size": train_config["batch_size"],
             **evaluate(task, policy, seeds, run_dir, budget, logs),
         }
-    timings = time_replans(task, {p: checkpoint_path(output_dir / "runs" / task / p) for p in policies}, budget)
+    timings = time_task_replans(task, {p: checkpoint_path(output_dir / "runs" / task / p) for p in policies}, budget)
     for policy, timing in timings.items():
         result["policies"][policy]["replan"] = timing
     result_path.write_text(json.dumps(result, indent=1))
@@ -229,13 +229,13 @@ def run_task(task: str, policies: list[str], output_dir: Path, budget: MetaWorld
 
 
 def retime_task(task: str, output_dir: Path, budget: MetaWorldBudget) -> dict:
-    """Time the replans of a finished task's policies again (`time_replans`, one process), e.g. once nothing else
+    """Time the replans of a finished task's policies again (`time_task_replans`, one process), e.g. once nothing else
     runs on the machine, and write them into its `result.json` (the earlier timing stays as `replan_before`); the
     result. Nothing else is redone."""
     result_path = output_dir / "runs" / task / "result.json"
     result = json.loads(result_path.read_text())
     runs = result["policies"]
-    timings = time_replans(task, {p: checkpoint_path(output_dir / "runs" / task / p) for p in runs}, budget)
+    timings = time_task_replans(task, {p: checkpoint_path(output_dir / "runs" / task / p) for p in runs}, budget)
     for policy, timing in timings.items():
         runs[policy].setdefault("replan_before", runs[policy]["replan"])
         runs[policy]["replan"] = timing

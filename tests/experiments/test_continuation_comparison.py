@@ -13,7 +13,7 @@ from experiments.continuation import (
     compare,
     parse_run,
     plot_before_after,
-    time_replans,
+    replan_times,
 )
 from lerobot_rfmp.policy.configuration_rfmp import RFMPConfig
 
@@ -60,7 +60,7 @@ def test_the_comparison_measures_both_variants_on_the_manifold(rfmp_checkpoint, 
             (draws[0]["dtwd_mean"] + draws[1]["dtwd_mean"]) / 2
         )
         assert row["jerk_ratio_mean"] > 0 and 0 <= row["pc_success"] <= 100
-    timing = time_replans(checkpoint, "Sshape", "sphere", repeats=3)
+    timing = replan_times(checkpoint, "Sshape", "sphere", rounds=3)
     assert timing["plain_ms"] > 0 and timing["continued_ms"] > 0
     plot_before_after(rows, tmp_path / "figure.png")
     assert (tmp_path / "figure.png").stat().st_size > 0

@@ -1,11 +1,17 @@
-"""`time_action_chunks` times RFMP and LeRobot's diffusion policy through the same calls; `time_action_chunks_in_turns`
+"""`time_action_chunks` times RFMP and LeRobot's diffusion policy through the same calls; `time_replans`
 times several policies in turns."""
 
 import pytest
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
 
-from experiments.inference_timing import history_length, time_action_chunks, time_action_chunks_in_turns
+from experiments.inference_timing import (
+    CONTINUED_DELAY,
+    CONTINUED_LEFT_OVER_START,
+    history_length,
+    time_action_chunks,
+    time_replans,
+)
 from lerobot_rfmp.policy.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.policy.modeling_rfmp import RFMPPolicy
 
@@ -70,10 +76,22 @@ def test_policies_timed_in_turns_alternate_round_by_round():
         predict = policy.predict_action_chunk
         policy.predict_action_chunk = lambda batch, _name=name, _predict=predict: calls.append(_name) or _predict(batch)
         policies[name] = (policy, {"observation.state": torch.tensor([[0.0, 0.6, 0.8]])})
-    timings = time_action_chunks_in_turns(policies, rounds=4, warmup=1)
+    timings = time_replans(policies, rounds=4, warmup=1)
     assert {name: timing.repeats for name, timing in timings.items()} == {"first": 4, "second": 4}
     # After each one's preparation (its history's replans and one warm-up call): an untimed and a timed call of
     # each policy per round, in turns.
     assert calls[-16:] == ["first", "first", "second", "second"] * 4
     with pytest.raises(ValueError, match="rounds >= 1"):
-        time_action_chunks_in_turns(policies, rounds=0)
+        time_replans(policies, rounds=0)
+
+
+def test_continued_replans_continue_a_left_over_with_a_delay():
+    policy = rfmp_policy()
+    calls = []
+    predict = policy.predict_action_chunk
+    policy.predict_action_chunk = lambda batch, **kwargs: calls.append(kwargs) or predict(batch, **kwargs)
+    timings = time_replans({"rfmp": (policy, {"observation.state": torch.tensor([[0.0, 0.6, 0.8]])})}, 2, 0, ["rfmp"])
+    assert timings["rfmp"].repeats == 2
+    assert all(call["inference_delay"] == CONTINUED_DELAY for call in calls[-4:])
+    left_over = calls[-1]["prev_chunk_left_over"]
+    assert left_over.shape == (policy.config.horizon - CONTINUED_LEFT_OVER_START, 3)
