@@ -33,8 +33,9 @@ QUATERNION_SIZE = 4
 
 
 class ChunkGeometry:
-    """The manifold of an action space as the sampler integrates on it (`ode_solvers.SamplingGeometry`): the maps
-    of `ActionSpace.manifold` on points (..., dim), computed factor type by factor type.
+    """The manifold of an action space as the sampler integrates on it (`ode_solvers.SamplingGeometry`) and the
+    chunk continuation blends and refits on it: the maps of `ActionSpace.manifold` on points (..., dim), computed
+    factor type by factor type.
 
     The Euclidean factors of a product step together as x + h u on the whole point; only the sphere factors are cut
     out and computed apart (`manifolds.Sphere`), written over their entries of the result. geoopt's product manifold
@@ -54,12 +55,18 @@ class ChunkGeometry:
         self._sphere = Sphere()
 
     def step(self, x: torch.Tensor, u: torch.Tensor, h: float) -> torch.Tensor:
+        return self.expmap(x, h * u) if self.sphere_parts else torch.add(x, u, alpha=h)
+
+    def expmap(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         if self.is_sphere:
-            return self._sphere.expmap(x, h * u)
-        moved = torch.add(x, u, alpha=h)  # the Euclidean factors' step
+            return self._sphere.expmap(x, u)
+        moved = x + u  # the Euclidean factors' map
         for part in self.sphere_parts:
-            moved[..., part] = self._sphere.expmap(x[..., part], h * u[..., part])
+            moved[..., part] = self._sphere.expmap(x[..., part], u[..., part])
         return moved
+
+    def logmap(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        return self._per_sphere(self._sphere.logmap, y - x, x, y)
 
     def transp(self, x: torch.Tensor, y: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         return self._per_sphere(self._sphere.transp, v, x, y, v)

@@ -17,6 +17,7 @@ import torch
 PREFIX_SCHEDULES = ("exp", "linear", "ones", "zeros")
 
 
+@functools.cache  # asked for at every continued replan, for a few (delay, left-over) situations
 def prefix_weights(delay: int, overlap: int, length: int, schedule: str = "exp") -> torch.Tensor:
     """RTC's soft mask (Black, Galliker, Levine 2025): the weight (length,) of the previous plan at each row.
 

@@ -401,7 +401,7 @@ class RFMPPolicy(PreTrainedPolicy):
         followed by the left-over's first `delay` rows, in the tangent space at the last of those.
         """
         cfg = self.config
-        manifold = self.model.action_space.manifold
+        manifold = self.model.action_space.chunk_geometry  # the same maps in fewer operations
         pinned = min(delay, left_over.shape[1]) if left_over is not None else 0  # rows executed during inference
         if left_over is not None and left_over.shape[1]:
             rows = left_over.shape[1]

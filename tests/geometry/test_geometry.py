@@ -204,6 +204,8 @@ def test_the_sampler_s_geometry_computes_the_maps_of_the_manifold(spec, dim):
     ambient = torch.randn_like(x)
     assert geometry.is_euclidean == isinstance(manifold, geoopt.Euclidean)
     torch.testing.assert_close(geometry.step(x, u, 0.3), GeodesicSteps(manifold).step(x, u, 0.3))
+    torch.testing.assert_close(geometry.expmap(x, u), manifold.expmap(x, u))
+    torch.testing.assert_close(geometry.logmap(x[:, :1], y), manifold.logmap(x[:, :1], y))  # broadcast, as the refit
     torch.testing.assert_close(geometry.transp(y, x, v), manifold.transp(y, x, v))
     torch.testing.assert_close(geometry.proju(x, ambient), manifold.proju(x, ambient))
     torch.testing.assert_close(geometry.projx(1.5 * x), manifold.projx(1.5 * x))
