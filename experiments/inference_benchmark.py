@@ -29,6 +29,7 @@ from lerobot_rfmp.policy.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.policy.modeling_rfmp import RFMPPolicy
 
 PATHS = ("sampler", "reference", "diffusion")
+BFLOAT16_FLAGS = ("avx512_bf16", "amx_bf16")  # the CPU flags the page names
 DP_DOWN_DIMS = (64, 128, 256)  # the CPU training size of the diffusion configs
 DP_OBS_STEPS, DP_SCHEDULER, DP_STEPS = 2, "DDIM", 10
 
@@ -225,7 +226,7 @@ def environment(argv: list[str]) -> dict:
         "command": " ".join(["OMP_NUM_THREADS=" + os.environ.get("OMP_NUM_THREADS", ""), "python", *argv]),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "cpu": model or platform.processor(),
-        "cpu_flags": [flag for flag in ("avx512_bf16", "amx_bf16", "amx_tile") if flag in flags],
+        "cpu_flags": [flag for flag in BFLOAT16_FLAGS if flag in flags],
         "cpu_count": os.cpu_count(),
         "torch_threads": torch.get_num_threads(),
         "torch": torch.__version__,
@@ -240,8 +241,8 @@ def uptime() -> str:
 
 def docs_page(result: dict) -> str:
     env = result["environment"]
-    flags = ", ".join(env["cpu_flags"]) or "neither avx512_bf16 nor amx"
-    loads = "\n".join(f"- {when}: `{load}`" for when, load in result["uptime"])
+    flags = ", ".join(f"{flag} {'yes' if flag in env['cpu_flags'] else 'no'}" for flag in BFLOAT16_FLAGS)
+    loads = "\n".join(f"  - {when}: `{load}`" for when, load in result["uptime"])
     targets = "\n".join(f"- {target_line(target)}" for target in result["targets"])
     return f"""# Inference benchmark: one replan at batch size 1
 

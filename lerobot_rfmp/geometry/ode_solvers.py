@@ -9,8 +9,8 @@ A fixed-step solve evaluates the field on a grid of times known in advance (`tim
 index in the grid, so that a field prepared for the grid (`GridVectorField`) finds its precomputed terms by index.
 Both entry points run the same steps (`_fixed_step`) on a `StepGeometry`: `solve_flow` integrates any field
 ``v(t, x)`` on a geoopt manifold (`GeodesicSteps`), the general path; `sample_flow` is the policy's sampler, on the
-action space's own geometry of flattened chunks (`action_space.ChunkGeometry`), which computes the same maps factor
-type by factor type in few tensor operations.
+action space's own geometry (`action_space.ChunkGeometry`), which computes the same maps factor type by factor type
+in fewer tensor operations (on R^n the solve runs on the flattened chunks, the field's own input).
 """
 
 import functools
