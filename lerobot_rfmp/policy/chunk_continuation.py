@@ -14,7 +14,6 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import geoopt
 import torch
 from torch import Tensor
 
@@ -71,13 +70,14 @@ class ChunkContinuation:
     """The state of one episode's continuation (`reset` at its start) and the continuation of each new chunk.
 
     Args:
-        manifold: The action manifold.
+        manifold: The action manifold's maps (`expmap`, `logmap`: a geoopt manifold or the action space's
+            `ChunkGeometry`).
         config: The policy's `RFMPConfig`, whose continuation settings are read at every chunk.
         check: Called with each continued chunk before it is kept; returns it (the policy's check that it is finite
             and on the manifold, which raises otherwise).
     """
 
-    def __init__(self, manifold: geoopt.Manifold, config, check: Callable[[Tensor], Tensor]):
+    def __init__(self, manifold, config, check: Callable[[Tensor], Tensor]):
         self.manifold = manifold
         self.config = config
         self.check = check
