@@ -1,6 +1,7 @@
 """The wheel built from the repository, installed in a fresh virtual environment, converts, trains and evaluates from
 a directory outside the repository: the plugin ships everything it needs (no `configs/`, no `experiments`)."""
 
+import os
 import shutil
 import site
 import subprocess
@@ -11,7 +12,7 @@ import pytest
 from helpers.commands import ENV, run
 
 REPOSITORY = Path(__file__).parents[1]
-UV = shutil.which("uv")
+UV = os.environ.get("UV") or shutil.which("uv")  # `uv run` (what `make test` runs) names its own binary
 
 
 @pytest.mark.slow
