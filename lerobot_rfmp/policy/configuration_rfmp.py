@@ -206,6 +206,13 @@ class RFMPConfig(PreTrainedConfig):
             frames) or "visuomotor" (a few observations per window, sized by the number of cameras and their
             resolution, with resized and cropped frames); "custom" where the config sets every window field itself.
             Set by the policy and saved with it; the training log says what was chosen and why.
+        in_memory_windows: Gather the training windows from the dataset's state and action held in memory as
+            normalized tensors (`lerobot_rfmp.policy.in_memory_windows`), LeRobot's loader delivering only the
+            sampled frames, instead of letting the loader build each window frame by frame: the same windows and
+            `*_is_pad` masks for the same sampled frames, at a fraction of the loader's cost. For datasets without
+            images only. None (the default) gathers them in memory where `lerobot-train`'s dataset is found on this
+            machine and has no images (`training_recipe.command_line_image_shapes`), and leaves them to the loader
+            otherwise; not saved as resolved, so a checkpoint decides again where it is trained further.
         pretrained_backbone_weights: Path of a local torchvision ResNet-18 state dict to start the image encoder
             from; None starts from random weights (nothing is downloaded).
         hidden_dim: Width of the MLP vector field.
@@ -313,6 +320,7 @@ class RFMPConfig(PreTrainedConfig):
     image_encoder_dtype: str | None = None
     use_separate_rgb_encoder_per_camera: bool = False
     training_recipe: str | None = None
+    in_memory_windows: bool | None = None
 
     # Vector field.
     hidden_dim: int = 64
@@ -591,6 +599,11 @@ class RFMPConfig(PreTrainedConfig):
                 "`start_from_state` takes the observed state for the last executed action, so it needs "
                 f"'observation.state' of the action's shape {tuple(self.action_feature.shape)}. Got {state_shape}."
             )
+        if self.in_memory_windows and self.image_features:
+            raise ValueError(
+                "`in_memory_windows` holds the state and action in memory, not images: leave it unset (or false) for "
+                f"a policy that sees the images {sorted(self.image_features)}."
+            )
         shapes = {tuple(feature.shape) for feature in self.image_features.values()}
         for key, feature in self.image_features.items():
             if len(feature.shape) != 3 or feature.shape[0] != 3:
@@ -599,7 +612,25 @@ class RFMPConfig(PreTrainedConfig):
             raise ValueError(f"All image features must have the same shape. Got {sorted(shapes)}.")
 
     @property
-    def observation_delta_indices(self) -> list:
+    def gathers_windows_in_memory(self) -> bool:
+        """Whether training gathers its windows from the dataset held in memory (`in_memory_windows`; None: where
+        `lerobot-train`'s dataset is found locally and has no images, and the policy sees none)."""
+        if self.in_memory_windows is not None:
+            return self.in_memory_windows
+        return not self.image_features and command_line_image_shapes() == {}
+
+    @property
+    def observation_delta_indices(self) -> list | None:
+        # With windows gathered in memory LeRobot's loader delivers the sampled frames alone.
+        return None if self.gathers_windows_in_memory else self.observation_window
+
+    @property
+    def action_delta_indices(self) -> list | None:
+        return None if self.gathers_windows_in_memory else self.action_window
+
+    @property
+    def observation_window(self) -> list:
+        """The observation frames of a training window, relative to its sampled frame."""
         self.resolve_training_recipe()
         # `references_per_sample` references `observation_stride` frames apart, the last one `references_past_end`
         # steps after the sampled frame, the first one with `context_window` frames behind it.
@@ -608,7 +639,8 @@ class RFMPConfig(PreTrainedConfig):
         return list(range(last_reference - stride * (num_observations - 1), last_reference + 1, stride))
 
     @property
-    def action_delta_indices(self) -> list:
+    def action_window(self) -> list:
+        """The action frames of a training window, relative to its sampled frame."""
         self.resolve_training_recipe()
         # Every frame from the first reference to the end of the last reference's chunk.
         first_reference = self.references_past_end - self.observation_stride * (self.references_per_sample - 1)

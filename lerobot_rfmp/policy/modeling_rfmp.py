@@ -28,6 +28,7 @@ from lerobot_rfmp.policy.checkpoint_checks import (
 from lerobot_rfmp.policy.chunk_continuation import ChunkContinuation
 from lerobot_rfmp.policy.configuration_rfmp import SAMPLING_SETTINGS, RFMPConfig
 from lerobot_rfmp.policy.flow_matching import flow_matching_loss
+from lerobot_rfmp.policy.in_memory_windows import FRAME_INDEX, load_in_memory_windows
 from lerobot_rfmp.policy.processor_rfmp import (
     check_dataset_statistics,
 )
@@ -65,9 +66,9 @@ STRUCTURAL_SETTINGS = (
 # apart) would share a seed only at updates more than 10^15 apart, so none draws what another one draws.
 _RANK_SEED_STRIDE = 0x9E3779B97F4A7C15
 # The batch key of LeRobot's frame index (`index`, consecutive within an episode, which LeRobot's processors pass
-# through): where `predict_action_chunk`'s batch holds it, it numbers the observation's control step
-# (`lerobot-rfmp-policy-server` sets it to the step LeRobot's async robot client stamps the observation with).
-FRAME_INDEX = "index"
+# through, `in_memory_windows.FRAME_INDEX`): where `predict_action_chunk`'s batch holds it, it numbers the
+# observation's control step (`lerobot-rfmp-policy-server` sets it to the step LeRobot's async robot client stamps
+# the observation with); a training batch of single frames is windowed by it.
 # True while `RFMPPolicy.from_pretrained` builds a policy: its weights then come from the checkpoint, so the
 # training-time `pretrained_backbone_weights` file is not read (it need not exist where the checkpoint is loaded).
 _LOADING_CHECKPOINT = contextvars.ContextVar("rfmp_loading_checkpoint", default=False)
@@ -106,6 +107,12 @@ class RFMPPolicy(PreTrainedPolicy):
         if dataset_stats is not None:
             check_dataset_statistics(config, dataset_stats)
         self.config = config
+        # Training windows gathered from the dataset in memory, where the loader delivers single frames.
+        self.in_memory_windows = (
+            load_in_memory_windows(config, dataset_meta, dataset_stats)
+            if config.gathers_windows_in_memory and hasattr(dataset_meta, "root")
+            else None
+        )
         self.model = RFMPModel(config)
         # The averaged weights are saved with the checkpoint and used for every prediction.
         self.ema_model = copy.deepcopy(self.model).requires_grad_(False)
@@ -208,7 +215,10 @@ class RFMPPolicy(PreTrainedPolicy):
             "action_is_pad": (B, references_per_sample + horizon - 1),
             "observation.image": (B, context_window + references_per_sample, 3, H, W), if the policy sees images,
         }
+        or a batch of single frames with their `index` (B,), whose windows come from `in_memory_windows`.
         """
+        if f"{ACTION}_is_pad" not in batch:
+            batch = self._gather_windows(batch)
         self._check_present(batch, (*self.model.observation_keys, ACTION), "batch")
         for key in (ACTION, *([OBS_STATE] if self.model.uses_state else [])):
             self._check_on_manifold(key, batch[key])
@@ -217,6 +227,18 @@ class RFMPPolicy(PreTrainedPolicy):
             self._check_image(key, batch[key], leading_dims=2)
         loss = self.model.compute_loss(batch, generator=self._training_generator(batch[ACTION].device))
         return loss, {"flow_matching_loss": loss.item()}
+
+    def _gather_windows(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """The batch with the windows of its frames from the dataset held in memory in place of the frames."""
+        if self.in_memory_windows is None:
+            raise ValueError(
+                f"The training batch holds single frames (no '{ACTION}_is_pad'), but this policy holds no dataset in "
+                "memory to gather their windows from: it gathers them only when built with a local dataset's "
+                "metadata and `in_memory_windows` on (`lerobot-train` on a state dataset). Load the batch with the "
+                "config's `observation_window` and `action_window` as LeRobot's delta indices instead."
+            )
+        self._check_present(batch, (FRAME_INDEX,), "batch")
+        return {**batch, **self.in_memory_windows.windows(torch.as_tensor(batch[FRAME_INDEX]))}
 
     def _training_generator(self, device: torch.device) -> torch.Generator:
         """The generator of this update's draws, seeded by (training_seed, update count, process rank).
