@@ -20,9 +20,12 @@ from torch import Tensor
 
 from lerobot_rfmp.policy.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.policy.processor_rfmp import make_rfmp_pre_post_processors
+from lerobot_rfmp.policy.training_recipe import TRAIN_PROGRAMS
+from lerobot_rfmp.policy.validation import lerobot_cli_integer
 
 _LOGGER = logging.getLogger(__name__)
 FRAME_INDEX = "index"  # LeRobot's absolute frame index, in every item its dataset returns
+FRAME_ATOL = 1e-5  # normalized units: the same normalization on another device may round otherwise
 
 
 class InMemoryWindows:
@@ -55,6 +58,18 @@ class InMemoryWindows:
         self.episode_start, self.episode_end = self.episode_start.to(device), self.episode_end.to(device)
         self.delta_indices = {key: value.to(device) for key, value in self.delta_indices.items()}
         return self
+
+    def check_frames(self, index: Tensor, frames: Mapping[str, Tensor]) -> None:
+        """Raise ValueError unless the loader's normalized frames ({key: (B, ...)}, those of the windowed keys that
+        `frames` holds) are the held frames of `index`: the columns were normalized as the batch was."""
+        index = index.reshape(-1).long().to(self.episode_start.device)
+        for key, column in self.columns.items():
+            if key in frames and not torch.allclose(frames[key].to(column), column[index], atol=FRAME_ATOL, rtol=0):
+                raise ValueError(
+                    f"The batch's normalized '{key}' differs from the one held in memory for the same frames, so the "
+                    "preprocessor normalizes otherwise than the policy's own processors with the dataset's "
+                    "statistics: gather the windows with LeRobot's loader (--policy.in_memory_windows=false)."
+                )
 
     def windows(self, index: Tensor) -> dict[str, Tensor]:
         """The windows {key: (B, L, ...), f"{key}_is_pad": (B, L)} around the frames of absolute `index` (B,)."""
@@ -105,6 +120,11 @@ def load_in_memory_windows(
         len(index),
         dataset_meta.root,
     )
+    if (lerobot_cli_integer(TRAIN_PROGRAMS, "num_workers") or 0) > 0:
+        _LOGGER.info(
+            "The loader now delivers single frames: `--num_workers=0` spares the start-up and the batch transfers of "
+            "its worker processes"
+        )
     preprocessor, _ = make_rfmp_pre_post_processors(config, dataset_stats, dataset_meta)
     normalized = preprocessor({key: table[key] for key in windowed})
     return InMemoryWindows({key: normalized[key] for key in windowed}, from_index[rows], to_index[rows], windowed).to(

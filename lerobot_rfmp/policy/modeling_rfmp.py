@@ -238,7 +238,9 @@ class RFMPPolicy(PreTrainedPolicy):
                 "config's `observation_window` and `action_window` as LeRobot's delta indices instead."
             )
         self._check_present(batch, (FRAME_INDEX,), "batch")
-        return {**batch, **self.in_memory_windows.windows(torch.as_tensor(batch[FRAME_INDEX]))}
+        index = torch.as_tensor(batch[FRAME_INDEX])
+        self.in_memory_windows.check_frames(index, batch)
+        return {**batch, **self.in_memory_windows.windows(index)}
 
     def _training_generator(self, device: torch.device) -> torch.Generator:
         """The generator of this update's draws, seeded by (training_seed, update count, process rank).

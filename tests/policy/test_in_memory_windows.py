@@ -60,6 +60,15 @@ def test_the_windows_in_memory_equal_lerobots_after_normalization(sshape_dataset
     torch.testing.assert_close(loss_of_frames, loss_of_windows)
 
 
+def test_frames_normalized_otherwise_than_the_held_ones_are_refused(sshape_dataset):
+    root = sshape_dataset("euclidean", images=False)
+    policy, preprocessor = policy_and_preprocessor(root)
+    frames = preprocessor(loaded_batch(root, FRAMES[:3]))
+    frames[OBS_STATE] = frames[OBS_STATE] * 1.1  # as with other statistics
+    with pytest.raises(ValueError, match="differs from the one held in memory"):
+        policy.forward(frames)
+
+
 def test_the_loader_delivers_frames_only_in_memory_mode(sshape_dataset):
     config = RFMPConfig(device="cpu", in_memory_windows=True)
     assert config.observation_delta_indices is None and config.action_delta_indices is None
