@@ -38,6 +38,7 @@ def loaded_batch(root, indices, delta_indices=None):
         ("euclidean", {}),  # the state recipe: 200 observations and 165 actions per window
         ("euclidean", {"references_per_sample": 4, "samples_per_reference": 2, "observation_stride": 5}),
         ("sphere", {}),
+        ("pose", {}),  # R^3 x S^3 x R: the per-factor normalization
     ],
 )
 def test_the_windows_in_memory_equal_lerobots_after_normalization(sshape_dataset, manifold, settings):
@@ -47,7 +48,7 @@ def test_the_windows_in_memory_equal_lerobots_after_normalization(sshape_dataset
     windows = {OBS_STATE: config.observation_window, ACTION: config.action_window}
     expected = preprocessor(loaded_batch(root, FRAMES, windows))
     frames = preprocessor(loaded_batch(root, FRAMES))
-    assert frames[ACTION].shape == (len(FRAMES), 2 if manifold == "euclidean" else 3)
+    assert frames[ACTION].shape == (len(FRAMES), config.action_feature.shape[0])
     gathered = policy.in_memory_windows.windows(frames["index"])
     for key in windows:
         assert torch.equal(gathered[f"{key}_is_pad"], expected[f"{key}_is_pad"])
