@@ -115,7 +115,7 @@ def client_arguments(
 ) -> list[str]:
     """The arguments of LeRobot's robot client (`python -m lerobot.async_inference.robot_client`) for RFMP on
     `lasa_sim` from the start of `seed`, at the demonstrations' fps."""
-    demos = load_demonstrations(settings.shape, settings.manifold)
+    demos = load_demonstrations(settings.shape, settings.variant)
     return [
         f"--server_address=127.0.0.1:{port}",
         *robot_arguments(settings, seed, calibration_dir),
@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> None:
     settings = RolloutSettings(
         checkpoint=args.checkpoint.absolute(),  # the clients run in the output directory
         shape=args.shape,
-        manifold=args.manifold,
+        variant=args.variant,
         start=args.start,
         episode_length=args.episode_length,
     )
@@ -195,7 +195,7 @@ def main(argv: list[str] | None = None) -> None:
     output_dir = args.output_dir.absolute()
     (output_dir / "logs").mkdir(parents=True, exist_ok=True)
     runs = [run_one(settings, "sync", 0, seed, output_dir) for seed in args.seeds]
-    port, fps = free_port(), load_demonstrations(settings.shape, settings.manifold).fps
+    port, fps = free_port(), load_demonstrations(settings.shape, settings.variant).fps
     with policy_server(output_dir / "logs" / "server.log", port, fps, client.inference_latency, output_dir) as log:
         runs += [run_async(settings, client, seed, port, log, output_dir) for seed in args.seeds]
     rows = summarize(runs)

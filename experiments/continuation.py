@@ -3,7 +3,7 @@ demonstrations' starts with the chunk continuation's settings switched on and of
 success, DTWD, the jerk over the demonstrations' own, LDLJ and the largest distance of a raw action from the
 manifold, as a Markdown table and JSON.
 
-`python scripts/compare_chunk_continuation.py --run NAME=CHECKPOINT:SHAPE:MANIFOLD ... --output FILE.json`
+`python scripts/compare_chunk_continuation.py --run NAME=CHECKPOINT:SHAPE:LASA_VARIANT ... --output FILE.json`
 """
 
 import argparse
@@ -81,8 +81,8 @@ def compare(
     from lerobot_rfmp.lasa import load_demonstrations
 
     rows = []
-    for name, (checkpoint, shape, manifold) in runs.items():
-        demonstrations = load_demonstrations(shape, manifold)
+    for name, (checkpoint, shape, lasa_variant) in runs.items():
+        demonstrations = load_demonstrations(shape, lasa_variant)
         count = demonstrations.n_demos
         seeds = [[k * count + i for i in range(num_starts or count)] for k in range(draws)]
         for temperature in temperatures:
@@ -95,7 +95,7 @@ def compare(
                     {
                         "run": name,
                         "shape": shape,
-                        "manifold": manifold,
+                        "lasa_variant": lasa_variant,
                         "temperature": temperature,
                         "variant": variant,
                         "overrides": overrides,
@@ -124,7 +124,7 @@ def _means(metrics: list[dict]) -> dict[str, float]:
     }
 
 
-def replan_times(checkpoint: Path, shape: str, manifold: str, rounds: int = 200) -> dict[str, float]:
+def replan_times(checkpoint: Path, shape: str, lasa_variant: str, rounds: int = 200) -> dict[str, float]:
     """Median milliseconds of one `predict_action_chunk` at batch size 1 on the environment's first observation: as
     sampled, and continuing a left-over with an inference delay (blend + refit), timed in turns
     (`inference_timing.time_replans`)."""
@@ -132,7 +132,7 @@ def replan_times(checkpoint: Path, shape: str, manifold: str, rounds: int = 200)
     from experiments.inference_timing import time_replans
     from experiments.rollouts import load_policy
 
-    observation = first_observation(shape, manifold)
+    observation = first_observation(shape, lasa_variant)
     policies = {}
     for label, overrides in (("plain", VARIANTS[BEFORE]), ("continued", VARIANTS[DEFAULT])):
         loaded = load_policy(checkpoint, overrides=overrides)
@@ -148,15 +148,15 @@ def plot_before_after(rows: list[dict], path: Path, temperature: float = 0.25) -
     from lerobot_rfmp.lasa import load_demonstrations
 
     before, after = BEFORE, DEFAULT
-    chosen = [r for r in rows if r["temperature"] == temperature and r["manifold"] in ("euclidean", "sphere")]
+    chosen = [r for r in rows if r["temperature"] == temperature and r["lasa_variant"] in ("euclidean", "sphere")]
     runs = list(dict.fromkeys(r["run"] for r in chosen))
     plt = pyplot_agg()
     fig = plt.figure(figsize=(5.5 * len(runs), 10))
     for column, run in enumerate(runs):
         for line, variant in enumerate((before, after)):
             row = next(r for r in chosen if r["run"] == run and r["variant"] == variant)
-            ax = add_axes(fig, 2, len(runs), line * len(runs) + column + 1, row["manifold"])
-            draw_rollouts(ax, load_demonstrations(row["shape"], row["manifold"]).positions, row["paths"], [])
+            ax = add_axes(fig, 2, len(runs), line * len(runs) + column + 1, row["lasa_variant"])
+            draw_rollouts(ax, load_demonstrations(row["shape"], row["lasa_variant"]).positions, row["paths"], [])
             jerk = row["jerk_ratio_mean"]
             ax.set_title(
                 f"{run}, {('as sampled', 'default continuation')[line]}: jerk {jerk:.{0 if jerk >= 10 else 1}f}x the "
@@ -183,17 +183,19 @@ def table_line(row: dict) -> str:
 
 
 def parse_run(text: str) -> tuple[str, tuple[Path, str, str]]:
-    """NAME=CHECKPOINT:SHAPE:MANIFOLD."""
+    """NAME=CHECKPOINT:SHAPE:LASA_VARIANT."""
     name, _, rest = text.partition("=")
     parts = rest.rsplit(":", 2)
     if not name or len(parts) != 3:
-        raise argparse.ArgumentTypeError(f"--run must be NAME=CHECKPOINT:SHAPE:MANIFOLD. Got {text!r}.")
+        raise argparse.ArgumentTypeError(f"--run must be NAME=CHECKPOINT:SHAPE:LASA_VARIANT. Got {text!r}.")
     return name, (Path(parts[0]), parts[1], parts[2])
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--run", type=parse_run, action="append", required=True, help="NAME=CHECKPOINT:SHAPE:MANIFOLD")
+    parser.add_argument(
+        "--run", type=parse_run, action="append", required=True, help="NAME=CHECKPOINT:SHAPE:LASA_VARIANT"
+    )
     parser.add_argument("--temperatures", type=float, nargs="+", default=list(TEMPERATURES))
     parser.add_argument(
         "--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS), help="the options compared (all)"

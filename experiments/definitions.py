@@ -16,7 +16,7 @@ POLICIES = ("rfmp", "diffusion")
 # evaluated on the same checkpoints, the second as a table row of its own.
 PAPER_SAMPLING = "rfmp_paper_sampling"
 LABELS = {"rfmp": "RFMP", PAPER_SAMPLING: "RFMP, temperature 1 (paper)", "diffusion": "DP"}
-MANIFOLD_LABELS = {"euclidean": "R^2", "sphere": "S^2", "orientation": "S^3", "pose": "R^3 x S^3 x R"}
+VARIANT_LABELS = {"euclidean": "R^2", "sphere": "S^2", "orientation": "S^3", "pose": "R^3 x S^3 x R"}
 RANDOM_STARTS = 20
 
 
@@ -25,7 +25,7 @@ class Experiment:
     """One dataset and policy set-up of the paper, trained for both policies."""
 
     shape: str
-    manifold: str
+    variant: str
     horizon: int = 8
     visuomotor: bool = False
     rfmp_steps: int | None = None
@@ -33,12 +33,12 @@ class Experiment:
 
     @property
     def name(self) -> str:
-        return f"{self.shape.lower()}_{self.manifold}_ta{self.horizon}" + ("_visuomotor" if self.visuomotor else "")
+        return f"{self.shape.lower()}_{self.variant}_ta{self.horizon}" + ("_visuomotor" if self.visuomotor else "")
 
     @property
     def label(self) -> str:
         shape = {"Sshape": "S", "WShape": "W", "JShape": "J", "Multi_L": "multi-L"}.get(self.shape, self.shape)
-        return f"{shape}, {MANIFOLD_LABELS[self.manifold]}"
+        return f"{shape}, {VARIANT_LABELS[self.variant]}"
 
 
 TABLES = {
@@ -116,12 +116,12 @@ def observation_type(policy: str, experiment: Experiment) -> str:
 def prepare_dataset(policy: str, experiment: Experiment, data_dir: Path, logs: Path) -> tuple[str, Path]:
     """Convert the policy's dataset of the experiment under `data_dir` unless it is there; return its repo id and
     root."""
-    variant, flags = dataset_variant(policy, experiment)
-    name = f"lasa_{experiment.shape.lower()}_{experiment.manifold}_{variant}"
+    inputs, flags = dataset_variant(policy, experiment)
+    name = f"lasa_{experiment.shape.lower()}_{experiment.variant}_{inputs}"
     root = data_dir / name
     if not (root / "meta" / "info.json").exists():
         shutil.rmtree(root, ignore_errors=True)
-        command = ["lerobot-rfmp-convert-lasa", "--shape", experiment.shape, "--manifold", experiment.manifold]
+        command = ["lerobot-rfmp-convert-lasa", "--shape", experiment.shape, "--variant", experiment.variant]
         run_command([*command, "--root", str(root), *flags], logs / f"convert_{name}.log")
     return f"local/{name}", root
 
@@ -136,10 +136,10 @@ def train_command(
     budget: Budget,
     device: str,
 ) -> list[str]:
-    """The `lerobot-train` command of one run: the policy's config for the experiment's manifold and inputs, with
+    """The `lerobot-train` command of one run: the policy's config for the experiment's variant and inputs, with
     the experiment's horizon and the budget's overrides."""
     config_path = CONFIGS_DIR / (
-        f"{policy}_lasa_sshape_{experiment.manifold}{'_visuomotor' if experiment.visuomotor else ''}.json"
+        f"{policy}_lasa_sshape_{experiment.variant}{'_visuomotor' if experiment.visuomotor else ''}.json"
     )
     flags = {
         "seed": 1000 + seed,
@@ -170,7 +170,7 @@ def train_command(
 def lasa_eval_command(
     checkpoint: Path,
     shape: str,
-    manifold: str,
+    variant: str,
     start: str,
     n_episodes: int,
     seed: int,
@@ -185,7 +185,7 @@ def lasa_eval_command(
         f"--policy.path={checkpoint}",
         "--env.type=lasa",
         f"--env.task={shape}",
-        f"--env.manifold={manifold}",
+        f"--env.variant={variant}",
         f"--env.start={start}",
         f"--eval.n_episodes={n_episodes}",
         f"--eval.batch_size={min(n_episodes, 10)}",

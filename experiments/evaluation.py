@@ -17,14 +17,14 @@ def evaluate_rollouts(
     episode_length: int | None = None,
 ) -> dict[str, dict]:
     """Roll the policy out from each kind of start in `starts` ({"demo": seeds, "random": seeds}) on the
-    demonstrations' shape and manifold; per kind: the visited "paths", "is_success", the `rollout_metrics` of each
+    demonstrations' shape and variant; per kind: the visited "paths", "is_success", the `rollout_metrics` of each
     rollout and "select_action_ms_mean"."""
     evaluated = {}
     for start, seeds in starts.items():
         rollouts, seconds = run_rollouts(
             loaded,
             shape=demonstrations.shape,
-            manifold=demonstrations.manifold,
+            variant=demonstrations.variant,
             start=start,
             seeds=seeds,
             obs_type=obs_type,
@@ -39,7 +39,7 @@ def evaluate_rollouts(
                     r.actions,
                     demonstrations.positions,
                     r.demo_index,
-                    demonstrations.manifold,
+                    demonstrations.variant,
                     dt=1.0 / demonstrations.fps,
                 )
                 for r in rollouts
@@ -49,13 +49,13 @@ def evaluate_rollouts(
     return evaluated
 
 
-def first_observation(shape: str, manifold: str, obs_type: str = "state") -> dict[str, np.ndarray]:
+def first_observation(shape: str, variant: str, obs_type: str = "state") -> dict[str, np.ndarray]:
     """The LASA environment's first observation (reset seed 0), gymnasium keys, no batch dimension."""
     import gymnasium as gym
 
     from lerobot_rfmp.envs import LASA_GYM_ID
 
-    env = gym.make(LASA_GYM_ID, render_mode=None, shape=shape, manifold=manifold, obs_type=obs_type)
+    env = gym.make(LASA_GYM_ID, render_mode=None, shape=shape, variant=variant, obs_type=obs_type)
     observation, _ = env.reset(seed=0)
     env.close()
     return observation
@@ -70,9 +70,9 @@ def observation_frame(loaded: LoadedPolicy, observation: dict[str, np.ndarray]) 
     return {key: value for key, value in frame.items() if isinstance(value, torch.Tensor)}
 
 
-def time_prediction_step(loaded: LoadedPolicy, *, shape: str, manifold: str, obs_type: str, repeats: int) -> dict:
+def time_prediction_step(loaded: LoadedPolicy, *, shape: str, variant: str, obs_type: str, repeats: int) -> dict:
     """`time_observed_prediction` of the policy on the LASA environment's first observation."""
-    return time_observed_prediction(loaded, first_observation(shape, manifold, obs_type), repeats)
+    return time_observed_prediction(loaded, first_observation(shape, variant, obs_type), repeats)
 
 
 def time_observed_prediction(loaded: LoadedPolicy, observation: dict[str, np.ndarray], repeats: int) -> dict:

@@ -5,9 +5,9 @@ from pathlib import Path
 
 from experiments.definitions import (
     LABELS,
-    MANIFOLD_LABELS,
     POLICIES,
     TABLES,
+    VARIANT_LABELS,
     Experiment,
     checkpoint_path,
     run_directory,
@@ -25,21 +25,21 @@ def pyplot_agg():
     return plt
 
 
-def plot_main_job_rollouts(results: dict, shape: str, manifolds: list[str], path: Path) -> None:
-    """The main job's rollouts from the demonstration and random starts, a panel per manifold, with success."""
+def plot_main_job_rollouts(results: dict, shape: str, variants: list[str], path: Path) -> None:
+    """The main job's rollouts from the demonstration and random starts, a panel per variant, with success."""
     from experiments.plotting import LEGEND, add_axes, draw_rollouts
 
     plt = pyplot_agg()
-    fig = plt.figure(figsize=(5.5 * len(manifolds), 5.2))
-    for i, manifold in enumerate(manifolds):
-        rollouts = results[manifold]["rollouts"]
-        ax = add_axes(fig, 1, len(manifolds), i + 1, manifold)
+    fig = plt.figure(figsize=(5.5 * len(variants), 5.2))
+    for i, variant in enumerate(variants):
+        rollouts = results[variant]["rollouts"]
+        ax = add_axes(fig, 1, len(variants), i + 1, variant)
         draw_rollouts(
-            ax, load_demonstrations(shape, manifold).positions, rollouts["demo"]["paths"], rollouts["random"]["paths"]
+            ax, load_demonstrations(shape, variant).positions, rollouts["demo"]["paths"], rollouts["random"]["paths"]
         )
         ax.set_title(
-            f"{shape} on {'R^2 (mm)' if manifold == 'euclidean' else 'S^2'}: success "
-            f"{results[manifold]['pc_success_demo']:.0f}% (demo starts), {results[manifold]['pc_success_random']:.0f}% (random)",
+            f"{shape} on {'R^2 (mm)' if variant == 'euclidean' else 'S^2'}: success "
+            f"{results[variant]['pc_success_demo']:.0f}% (demo starts), {results[variant]['pc_success_random']:.0f}% (random)",
             fontsize=9,
         )
     fig.text(0.5, 0.02, LEGEND.replace("rollouts", "RFMP"), ha="center")
@@ -57,9 +57,9 @@ def plot_rollouts(results: list[dict], experiments: list[Experiment], path: Path
     fig = plt.figure(figsize=(3.4 * len(experiments), 6.6))
     for row, policy in enumerate(POLICIES):
         for column, experiment in enumerate(experiments):
-            ax = add_axes(fig, 2, len(experiments), row * len(experiments) + column + 1, experiment.manifold)
+            ax = add_axes(fig, 2, len(experiments), row * len(experiments) + column + 1, experiment.variant)
             r = first_seed.get((experiment.name, policy))
-            demos = load_demonstrations(experiment.shape, experiment.manifold).positions
+            demos = load_demonstrations(experiment.shape, experiment.variant).positions
             draw_rollouts(ax, demos, r["demo"]["paths"] if r else [], r["random"]["paths"] if r else [])
             horizon = "" if experiment.horizon == 8 else f", T_a={experiment.horizon}"
             ax.set_title(f"{LABELS[policy]}: {experiment.label}{horizon}" + ("" if r else " (not run)"), fontsize=9)
@@ -79,7 +79,7 @@ def plot_flows(results: list[dict], output_dir: Path, path: Path) -> bool:
     from experiments.rollouts import load_policy
 
     runs = {
-        Experiment(**r["experiment"]).manifold: r
+        Experiment(**r["experiment"]).variant: r
         for r in sorted(results, key=lambda r: -r["seed"])
         if r["policy"] == "rfmp" and Experiment(**r["experiment"]) in TABLES["trajectory"][:2]
     }
@@ -88,13 +88,13 @@ def plot_flows(results: list[dict], output_dir: Path, path: Path) -> bool:
     plt = pyplot_agg()
     fig = plt.figure(figsize=(5.5 * len(runs), 5.2))
     torch.manual_seed(0)
-    for i, (manifold, r) in enumerate(sorted(runs.items())):
+    for i, (variant, r) in enumerate(sorted(runs.items())):
         loaded = load_policy(
             checkpoint_path(run_directory(output_dir, Experiment(**r["experiment"]), "rfmp", r["seed"]))
         )
         model = loaded.policy.ema_model
-        demos = load_demonstrations("Sshape", manifold).positions
-        ax = add_axes(fig, 1, len(runs), i + 1, manifold)
+        demos = load_demonstrations("Sshape", variant).positions
+        ax = add_axes(fig, 1, len(runs), i + 1, variant)
         draw_rollouts(ax, demos, [], [])
         for frame, colour in ((0, "tab:green"), (60, "tab:purple"), (120, "tab:red")):
             gap = 10 if frame else 0
@@ -116,7 +116,7 @@ def plot_flows(results: list[dict], output_dir: Path, path: Path) -> bool:
             ax.scatter(*points[0].T, color="0.5", s=3)
             ax.scatter(*points[-1].T, color=colour, s=6)
             ax.scatter(*demos[0, frame], color="black", marker="x", s=40)
-        ax.set_title(f"RFMP flows on {MANIFOLD_LABELS[manifold]}: base samples (grey) to first actions", fontsize=9)
+        ax.set_title(f"RFMP flows on {VARIANT_LABELS[variant]}: base samples (grey) to first actions", fontsize=9)
     fig.text(
         0.5,
         0.02,

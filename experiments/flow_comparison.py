@@ -75,16 +75,16 @@ def evaluate_flow(
         return json.loads(row_file.read_text())
     if not (eval_dir / "eval_info.json").exists():
         command = lasa_eval_command(
-            checkpoint, EXPERIMENT.shape, EXPERIMENT.manifold, "demo", DEMO_STARTS, 0, eval_dir, overrides
+            checkpoint, EXPERIMENT.shape, EXPERIMENT.variant, "demo", DEMO_STARTS, 0, eval_dir, overrides
         )
         run_command(command, output_dir / "logs" / f"eval_{flow_type}_{name}.log")
     info = json.loads((eval_dir / "eval_info.json").read_text())
     loaded = load_policy(checkpoint, overrides=overrides)
-    demonstrations = load_demonstrations(EXPERIMENT.shape, EXPERIMENT.manifold)
+    demonstrations = load_demonstrations(EXPERIMENT.shape, EXPERIMENT.variant)
     rollouts = evaluate_rollouts(loaded, demonstrations, {"demo": list(range(DEMO_STARTS))})["demo"]
     dtwd = [metrics["dtwd"] for metrics in rollouts["metrics"]]
     timing = time_prediction_step(
-        loaded, shape=EXPERIMENT.shape, manifold=EXPERIMENT.manifold, obs_type="state", repeats=TIMING_REPEATS
+        loaded, shape=EXPERIMENT.shape, variant=EXPERIMENT.variant, obs_type="state", repeats=TIMING_REPEATS
     )
     row = {
         "function_evaluations": function_evaluations,

@@ -4,7 +4,7 @@ rollouts over the demonstrations and the metrics (JSON and a Markdown table).
 
 Each step is skipped when its output exists, so an interrupted run resumes; `--fresh` starts over (it deletes only
 an output directory the job made, marked by its `.rfmp_main_job` file). `--shape WShape
---manifolds sphere` runs the same pipeline, with the same training settings, on another LASA shape.
+--variants sphere` runs the same pipeline, with the same training settings, on another LASA shape.
 """
 
 import argparse
@@ -21,14 +21,14 @@ from experiments.figures import plot_main_job_rollouts
 from experiments.tables import main_job_table
 from lerobot_rfmp.lasa import AVAILABLE_SHAPES
 
-MANIFOLDS = ("euclidean", "sphere")
+VARIANTS = ("euclidean", "sphere")
 DEMO_EVAL_SEEDS = (0, 1, 2)
 JOB_MARKER = ".rfmp_main_job"
 """The file the job writes into its output directory: `--fresh` deletes only a directory that holds it."""
 
 
-def dataset_root(data_dir: Path, shape: str, manifold: str) -> Path:
-    return data_dir / f"lasa_{shape.lower()}_{manifold}"
+def dataset_root(data_dir: Path, shape: str, variant: str) -> Path:
+    return data_dir / f"lasa_{shape.lower()}_{variant}"
 
 
 def is_converted(dataset: Path) -> bool:
@@ -36,7 +36,7 @@ def is_converted(dataset: Path) -> bool:
     return (dataset / "meta" / "info.json").is_file()
 
 
-def check_paths(output_dir: Path, data_dir: Path, shape: str, manifolds: list[str]) -> None:
+def check_paths(output_dir: Path, data_dir: Path, shape: str, variants: list[str]) -> None:
     """Raise ValueError naming the path, before anything is written or deleted, for an output directory this job
     did not create (a file, or a non-empty directory without `JOB_MARKER`) or a dataset directory that is neither a
     converted dataset nor empty."""
@@ -48,8 +48,8 @@ def check_paths(output_dir: Path, data_dir: Path, shape: str, manifolds: list[st
             "neither writes into nor deletes such a directory. Choose a new or empty --output-dir; if it is the "
             f"output of an earlier run of this job, mark it as such: `touch {output_dir / JOB_MARKER}`."
         )
-    for manifold in manifolds:
-        dataset = dataset_root(data_dir, shape, manifold)
+    for variant in variants:
+        dataset = dataset_root(data_dir, shape, variant)
         if dataset.exists() and not is_converted(dataset) and not (dataset.is_dir() and not any(dataset.iterdir())):
             raise ValueError(
                 f"{dataset} (under --data-dir) exists but is not a converted LASA dataset (no meta/info.json): "
@@ -66,12 +66,12 @@ def prepare_output_dir(output_dir: Path, fresh: bool) -> None:
     (output_dir / JOB_MARKER).touch()
 
 
-def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Path) -> dict:
-    """Convert, train and evaluate one manifold, each step unless its output exists; the manifold's results."""
+def train_and_evaluate(shape: str, variant: str, output_dir: Path, data_dir: Path) -> dict:
+    """Convert, train and evaluate one variant, each step unless its output exists; the variant's results."""
     logs = output_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    dataset = dataset_root(data_dir, shape, manifold)
-    train_dir = output_dir / f"train_{manifold}"
+    dataset = dataset_root(data_dir, shape, variant)
+    train_dir = output_dir / f"train_{variant}"
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     timings = {}
     if not is_converted(dataset):
@@ -80,13 +80,13 @@ def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Pa
                 "lerobot-rfmp-convert-lasa",
                 "--shape",
                 shape,
-                "--manifold",
-                manifold,
+                "--variant",
+                variant,
                 "--root",
                 str(dataset),
                 "--no-images",
             ],
-            logs / f"convert_{manifold}.log",
+            logs / f"convert_{variant}.log",
         )
     wall_time_file = train_dir / "train_wall_s.json"  # kept beside the checkpoint for resumed jobs
     if not checkpoint.exists():
@@ -94,10 +94,10 @@ def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Pa
         timings["train_s"] = run_command(
             lerobot_train_command(
                 train_dir,
-                config_path=CONFIGS_DIR / f"rfmp_lasa_sshape_{manifold}.json",
-                dataset=(f"local/lasa_{shape.lower()}_{manifold}", dataset),
+                config_path=CONFIGS_DIR / f"rfmp_lasa_sshape_{variant}.json",
+                dataset=(f"local/lasa_{shape.lower()}_{variant}", dataset),
             ),
-            logs / f"train_{manifold}.log",
+            logs / f"train_{variant}.log",
         )
         wall_time_file.write_text(json.dumps(timings["train_s"]))
     if wall_time_file.exists():
@@ -106,12 +106,12 @@ def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Pa
     # The demonstration starts are few: lerobot-eval runs them with several seeds (the policy's draws differ).
     evaluations = [("demo", 7, seed) for seed in DEMO_EVAL_SEEDS] + [("random", RANDOM_STARTS, 0)]
     for start, n_episodes, seed in evaluations:
-        name = f"eval_{manifold}_{start}" + (f"_seed{seed}" if seed else "")
+        name = f"eval_{variant}_{start}" + (f"_seed{seed}" if seed else "")
         eval_dir = output_dir / name
         if not (eval_dir / "eval_info.json").exists():
             shutil.rmtree(eval_dir, ignore_errors=True)
             timings[f"{name}_s"] = run_command(
-                lasa_eval_command(checkpoint, shape, manifold, start, n_episodes, seed, eval_dir), logs / f"{name}.log"
+                lasa_eval_command(checkpoint, shape, variant, start, n_episodes, seed, eval_dir), logs / f"{name}.log"
             )
         info = json.loads((eval_dir / "eval_info.json").read_text())
         results.setdefault(f"pc_success_{start}_per_seed", []).append(info["overall"]["pc_success"])
@@ -119,18 +119,18 @@ def train_and_evaluate(shape: str, manifold: str, output_dir: Path, data_dir: Pa
         results[f"pc_success_{start}"] = sum(results[f"pc_success_{start}_per_seed"]) / len(
             results[f"pc_success_{start}_per_seed"]
         )
-    results["rollouts"] = measure_rollouts(checkpoint, shape, manifold)
+    results["rollouts"] = measure_rollouts(checkpoint, shape, variant)
     return results
 
 
-def measure_rollouts(checkpoint: Path, shape: str, manifold: str) -> dict:
+def measure_rollouts(checkpoint: Path, shape: str, variant: str) -> dict:
     """Closed-loop rollouts of the checkpoint in the LASA env from every demonstration start and from random
     starts: per kind of start, the paths, the DTWD mean and median, the success and the `select_action` time."""
     from experiments.evaluation import evaluate_rollouts
     from experiments.rollouts import load_policy
     from lerobot_rfmp.lasa import load_demonstrations
 
-    demonstrations = load_demonstrations(shape, manifold)
+    demonstrations = load_demonstrations(shape, variant)
     starts = {"demo": list(range(demonstrations.n_demos)), "random": list(range(RANDOM_STARTS))}
     evaluated = evaluate_rollouts(load_policy(checkpoint), demonstrations, starts)
     out = {}
@@ -154,20 +154,20 @@ def main(argv: list[str] | None = None) -> None:
         "--fresh", action="store_true", help=f"delete the output directory of an earlier run first (with {JOB_MARKER})"
     )
     parser.add_argument("--shape", default="Sshape", choices=AVAILABLE_SHAPES, help="the LASA shape (default: Sshape)")
-    parser.add_argument("--manifolds", nargs="+", choices=MANIFOLDS, default=list(MANIFOLDS))
+    parser.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
     args = parser.parse_args(argv)
     # Every argument and path is checked before anything is deleted or written.
     try:
-        check_paths(args.output_dir, args.data_dir, args.shape, args.manifolds)
+        check_paths(args.output_dir, args.data_dir, args.shape, args.variants)
     except ValueError as error:
         parser.error(str(error))
     prepare_output_dir(args.output_dir, args.fresh)
     start = time.perf_counter()
-    results = {m: train_and_evaluate(args.shape, m, args.output_dir, args.data_dir) for m in args.manifolds}
+    results = {m: train_and_evaluate(args.shape, m, args.output_dir, args.data_dir) for m in args.variants}
     results["main_job_wall_s"] = time.perf_counter() - start
-    plot_main_job_rollouts(results, args.shape, args.manifolds, args.output_dir / "rollouts.png")
+    plot_main_job_rollouts(results, args.shape, args.variants, args.output_dir / "rollouts.png")
     (args.output_dir / "metrics.json").write_text(json.dumps(results, indent=1))
-    table = main_job_table(results, args.manifolds)
+    table = main_job_table(results, args.variants)
     (args.output_dir / "metrics.md").write_text(table + "\n")
     print(table)
     print(

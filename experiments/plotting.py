@@ -7,9 +7,9 @@ DEMO_START_LEGEND = "black: demonstrations, blue: rollouts from the demonstratio
 LEGEND = DEMO_START_LEGEND + ", orange: from random starts"
 
 
-def add_axes(fig, nrows: int, ncols: int, index: int, manifold: str):
-    """A subplot for one manifold: equal-aspect axes on R^2, the upper hemisphere seen from the pole on S^2."""
-    if manifold == "euclidean":
+def add_axes(fig, nrows: int, ncols: int, index: int, variant: str):
+    """A subplot for one variant: equal-aspect axes on R^2, the upper hemisphere seen from the pole on S^2."""
+    if variant == "euclidean":
         ax = fig.add_subplot(nrows, ncols, index)
         ax.set_aspect("equal")
         ax.tick_params(labelsize=7)

@@ -45,7 +45,7 @@ def evaluate_run(checkpoint: Path, policy: str, experiment: Experiment, seed: in
     from experiments.rollouts import load_policy
     from lerobot_rfmp.lasa import load_demonstrations
 
-    demonstrations = load_demonstrations(experiment.shape, experiment.manifold)
+    demonstrations = load_demonstrations(experiment.shape, experiment.variant)
     n_demo_starts = budget.demo_starts or demonstrations.n_demos
     starts = {
         "demo": [seed * demonstrations.n_demos + k for k in range(n_demo_starts)],
@@ -61,13 +61,13 @@ def evaluate_run(checkpoint: Path, policy: str, experiment: Experiment, seed: in
         result["sampling_temperature"] = loaded.policy.config.sampling_temperature
         paper_sampling = load_policy(checkpoint, device, overrides={"sampling_temperature": 1.0})
         result[PAPER_SAMPLING] = evaluate_rollouts(paper_sampling, demonstrations, starts, **options)
-    if policy == "rfmp" and experiment.manifold == "euclidean":
+    if policy == "rfmp" and experiment.variant == "euclidean":
         # The paper's solver on the same checkpoint, for the 10-step fixed solver against dopri5.
         adaptive = load_policy(checkpoint, device, overrides={"ode_solver": "dopri5"})
         evaluated = evaluate_rollouts(adaptive, demonstrations, {"demo": starts["demo"]}, **options)
         result["demo"]["dtwd_dopri5"] = [m["dtwd"] for m in evaluated["demo"]["metrics"]]
     result["inference"] = time_prediction_step(
-        loaded, shape=experiment.shape, manifold=experiment.manifold, obs_type=obs_type, repeats=budget.timing_repeats
+        loaded, shape=experiment.shape, variant=experiment.variant, obs_type=obs_type, repeats=budget.timing_repeats
     )
     return result
 

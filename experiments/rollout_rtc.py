@@ -37,7 +37,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 
 from experiments.commands import run_command
 from lerobot_rfmp.envs.lasa_env import DEFAULT_EPISODE_LENGTH, STARTS, project_action
-from lerobot_rfmp.lasa import ALL_MANIFOLDS, AVAILABLE_SHAPES, load_demonstrations
+from lerobot_rfmp.lasa import ALL_VARIANTS, AVAILABLE_SHAPES, load_demonstrations
 from lerobot_rfmp.metrics import jerk_ratio, rollout_metrics
 from lerobot_rfmp.robots import LasaRobotConfig, lasa_environment, with_simulated_inference_time
 
@@ -81,7 +81,7 @@ class RolloutSettings:
 
     Args:
         checkpoint: The policy checkpoint directory (`.../pretrained_model`).
-        shape, manifold, start: The robot's LASA shape, manifold and kind of start (`LasaRobotConfig`).
+        shape, variant, start: The robot's LASA shape, variant and kind of start (`LasaRobotConfig`).
         episodes: Episodes per run (each from the run's start: `lerobot-rollout` brings the robot back between
             episodes).
         episode_length: Control steps per episode (the episode lasts episode_length / fps seconds of the control
@@ -95,7 +95,7 @@ class RolloutSettings:
 
     checkpoint: Path
     shape: str = "Sshape"
-    manifold: str = "euclidean"
+    variant: str = "euclidean"
     start: str = "demo"
     episodes: int = 1
     episode_length: int = DEFAULT_EPISODE_LENGTH
@@ -115,11 +115,11 @@ class RolloutSettings:
 
     def robot(self, seed: int) -> LasaRobotConfig:
         """The config of `lasa_sim` that starts from the start of `seed`."""
-        return LasaRobotConfig(shape=self.shape, manifold=self.manifold, start=self.start, seed=seed)
+        return LasaRobotConfig(shape=self.shape, variant=self.variant, start=self.start, seed=seed)
 
     @property
     def fps(self) -> int:
-        return load_demonstrations(self.shape, self.manifold).fps
+        return load_demonstrations(self.shape, self.variant).fps
 
 
 def rollout_arguments(
@@ -146,7 +146,7 @@ def rollout_arguments(
         "--dataset.reset_time_s=0",
         "--dataset.video=false",
         "--dataset.push_to_hub=false",
-        f"--dataset.single_task={load_demonstrations(settings.shape, settings.manifold).task}",
+        f"--dataset.single_task={load_demonstrations(settings.shape, settings.variant).task}",
     ]
     if mode == "sync":
         arguments.append("--inference.type=sync")
@@ -162,11 +162,11 @@ def rollout_arguments(
 
 
 def robot_arguments(settings: RolloutSettings, seed: int, calibration_dir: Path) -> list[str]:
-    """The `--robot.*` arguments of `lasa_sim` on the settings' shape and manifold, from the start of `seed`."""
+    """The `--robot.*` arguments of `lasa_sim` on the settings' shape and variant, from the start of `seed`."""
     return [
         "--robot.type=lasa_sim",
         f"--robot.shape={settings.shape}",
-        f"--robot.manifold={settings.manifold}",
+        f"--robot.variant={settings.variant}",
         f"--robot.start={settings.start}",
         f"--robot.seed={seed}",
         f"--robot.calibration_dir={calibration_dir}",
@@ -195,10 +195,10 @@ def measure_episode(settings: RolloutSettings, seed: int, states: np.ndarray, ac
     env = lasa_environment(settings.robot(seed))
     _, info = env.reset(seed=seed)
     demos = env.demos
-    final = project_action(actions[-1], settings.manifold, demos.dim)
+    final = project_action(actions[-1], settings.variant, demos.dim)
     path = np.concatenate([states, final[None]]).astype(np.float64)
-    metrics = rollout_metrics(path, actions, demos.positions, info["demo_index"], settings.manifold, 1 / demos.fps)
-    later = jerk_ratio(path[settings.horizon :], demos.positions, settings.manifold, 1 / demos.fps)
+    metrics = rollout_metrics(path, actions, demos.positions, info["demo_index"], settings.variant, 1 / demos.fps)
+    later = jerk_ratio(path[settings.horizon :], demos.positions, settings.variant, 1 / demos.fps)
     return {
         "success": env.reached_goal(final),
         "frames": len(states),
@@ -302,12 +302,12 @@ def table(rows: list[dict]) -> str:
 
 def rollout_parser(description: str) -> argparse.ArgumentParser:
     """The arguments of every measurement of rollouts on `lasa_sim`: the checkpoint, the output directory, the
-    robot's shape, manifold and kind of start, the seeds (one start each) and the episode length."""
+    robot's shape, variant and kind of start, the seeds (one start each) and the episode length."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--checkpoint", type=Path, required=True, help="an RFMP checkpoint (.../pretrained_model)")
     parser.add_argument("--output-dir", type=Path, required=True, help="datasets, logs, runs/*.json, results.json")
     parser.add_argument("--shape", default="Sshape", choices=AVAILABLE_SHAPES)
-    parser.add_argument("--manifold", default="euclidean", choices=ALL_MANIFOLDS)
+    parser.add_argument("--variant", default="euclidean", choices=ALL_VARIANTS)
     parser.add_argument("--start", default="demo", choices=STARTS)
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(7)), help="one run per seed and setting")
     parser.add_argument("--episode-length", type=int, default=DEFAULT_EPISODE_LENGTH, help="control steps")
@@ -326,7 +326,7 @@ def main(argv: list[str] | None = None) -> None:
     settings = RolloutSettings(
         checkpoint=args.checkpoint,
         shape=args.shape,
-        manifold=args.manifold,
+        variant=args.variant,
         start=args.start,
         episodes=args.episodes,
         episode_length=args.episode_length,

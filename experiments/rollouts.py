@@ -70,7 +70,7 @@ def run_rollouts(
     loaded: LoadedPolicy,
     *,
     shape: str,
-    manifold: str,
+    variant: str,
     start: str,
     seeds: list[int],
     obs_type: str = "state",
@@ -84,7 +84,7 @@ def run_rollouts(
     """
     if "agent_pos" not in obs_type and obs_type != "state":
         raise ValueError(f"The rollouts record `agent_pos`; use an obs_type that has it. Got {obs_type!r}.")
-    kwargs = {"shape": shape, "manifold": manifold, "start": start, "obs_type": obs_type, "render_mode": None}
+    kwargs = {"shape": shape, "variant": variant, "start": start, "obs_type": obs_type, "render_mode": None}
     if episode_length is not None:
         kwargs["episode_length"] = episode_length
     envs = gym.vector.SyncVectorEnv([lambda: gym.make(LASA_GYM_ID, **kwargs) for _ in seeds])

@@ -23,7 +23,7 @@ import numpy as np
 
 from experiments.commands import check_output_files
 from experiments.rollout_rtc import rtc_queue_settings
-from lerobot_rfmp.lasa import ALL_MANIFOLDS, AVAILABLE_SHAPES, load_demonstrations
+from lerobot_rfmp.lasa import ALL_VARIANTS, AVAILABLE_SHAPES, load_demonstrations
 from lerobot_rfmp.metrics import jerk_ratio, rollout_metrics
 
 
@@ -31,7 +31,7 @@ def emulate_episode(
     loaded,
     *,
     shape: str,
-    manifold: str,
+    variant: str,
     seed: int,
     consumed: int,
     dropped: int,
@@ -56,7 +56,7 @@ def emulate_episode(
     queue_threshold, execution_horizon = rtc_queue_settings(
         loaded.policy.config.horizon, queue_threshold, execution_horizon
     )
-    env = gym.make(LASA_GYM_ID, shape=shape, manifold=manifold, start="demo", obs_type="state", render_mode=None)
+    env = gym.make(LASA_GYM_ID, shape=shape, variant=variant, start="demo", obs_type="state", render_mode=None)
     queue = ObservationStepActionQueue(RTCConfig(enabled=True, execution_horizon=execution_horizon))
     policy = loaded.policy
     try:
@@ -102,20 +102,20 @@ def emulate_episode(
     }
 
 
-def emulate(loaded, *, shape: str, manifold: str, seeds: list[int], consumed: int, dropped: int, delay: int) -> dict:
+def emulate(loaded, *, shape: str, variant: str, seeds: list[int], consumed: int, dropped: int, delay: int) -> dict:
     """Success, mean DTWD, mean jerk ratio (whole episodes, and from the second merge on: without the start, where
     the engine drops the first chunk's rows while the robot held) and the largest distance of an action from the
-    manifold over the episodes of `seeds`."""
-    demonstrations = load_demonstrations(shape, manifold)
+    variant over the episodes of `seeds`."""
+    demonstrations = load_demonstrations(shape, variant)
     dt = 1.0 / demonstrations.fps
     rows = []
     for seed in seeds:
         e = emulate_episode(
-            loaded, shape=shape, manifold=manifold, seed=seed, consumed=consumed, dropped=dropped, delay=delay
+            loaded, shape=shape, variant=variant, seed=seed, consumed=consumed, dropped=dropped, delay=delay
         )
-        whole = rollout_metrics(e["positions"], e["actions"], demonstrations.positions, e["demo_index"], manifold, dt)
+        whole = rollout_metrics(e["positions"], e["actions"], demonstrations.positions, e["demo_index"], variant, dt)
         start = e["merge_frames"][1] if len(e["merge_frames"]) > 1 else 0
-        later = jerk_ratio(e["positions"][start:], demonstrations.positions, manifold, dt)
+        later = jerk_ratio(e["positions"][start:], demonstrations.positions, variant, dt)
         rows.append((e["is_success"], whole["dtwd"], whole["jerk_ratio"], later, whole["largest_norm_deviation"]))
     success, dtwd, jerk, jerk_later, deviation = np.array(rows, dtype=np.float64).T
     return {
@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", type=Path, required=True, help="a pretrained_model directory")
     parser.add_argument("--shape", default="Sshape", choices=AVAILABLE_SHAPES)
-    parser.add_argument("--manifold", required=True, choices=ALL_MANIFOLDS)
+    parser.add_argument("--variant", required=True, choices=ALL_VARIANTS)
     parser.add_argument(
         "--case",
         type=parse_case,
@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> None:
             emulate(
                 loaded,
                 shape=args.shape,
-                manifold=args.manifold,
+                variant=args.variant,
                 seeds=args.seeds,
                 consumed=consumed,
                 dropped=dropped,

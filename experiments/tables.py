@@ -83,16 +83,16 @@ def paper_tables(summary: dict) -> str:
     return "\n".join(tables)
 
 
-def main_job_table(results: dict, manifolds: list[str]) -> str:
-    """The main job's metrics, a row per manifold."""
+def main_job_table(results: dict, variants: list[str]) -> str:
+    """The main job's metrics, a row per variant."""
     lines = [
-        "| manifold | pc_success demo starts (3 seeds x 7) | pc_success random starts (20) | DTWD median (demo starts) | train wall (s) | select_action (ms) |",
+        "| variant | pc_success demo starts (3 seeds x 7) | pc_success random starts (20) | DTWD median (demo starts) | train wall (s) | select_action (ms) |",
         "|---|---|---|---|---|---|",
     ]
-    for manifold in manifolds:
-        r = results[manifold]
+    for variant in variants:
+        r = results[variant]
         lines.append(
-            f"| {manifold} | {r['pc_success_demo']:.0f} | {r['pc_success_random']:.0f} | "
+            f"| {variant} | {r['pc_success_demo']:.0f} | {r['pc_success_random']:.0f} | "
             f"{r['rollouts']['demo']['dtwd_median']:.2f} | {r['timings'].get('train_s', float('nan')):.0f} | "
             f"{r['rollouts']['demo']['select_action_ms_mean']:.2f} |"
         )

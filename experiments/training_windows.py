@@ -101,7 +101,7 @@ def evaluate_checkpoint(checkpoint: Path, output_dir: Path, shape: str, episodes
             "--policy.device=cpu",
             "--env.type=lasa",
             f"--env.task={shape}",
-            "--env.manifold=euclidean",
+            "--env.variant=euclidean",
             "--env.start=demo",
             f"--eval.n_episodes={episodes}",
             f"--eval.batch_size={episodes}",

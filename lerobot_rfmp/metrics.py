@@ -1,6 +1,6 @@
 """Metrics of trajectories: DTW distance, jerkiness and the fraction of actions on the manifold.
 
-The manifolds are the LASA variants: "euclidean" (R^2), "sphere" (S^2), "orientation" (unit quaternions
+The `variant` of each metric is a LASA variant: "euclidean" (R^2), "sphere" (S^2), "orientation" (unit quaternions
 (w, x, y, z) of S^3, where q and -q are the same orientation) and "pose" ([x, y, z, qw, qx, qy, qz, gripper] on
 R^3 x S^3 x R). On the last two every distance is taken per factor and combined as the root of the sum of
 squares, with the quaternion factor's distance sign-invariant (see `pointwise_distance`).
@@ -12,22 +12,20 @@ from dtaidistance import dtw_ndim
 
 from lerobot_rfmp.geometry.manifolds import Factor, factor_slices, unit_norm_deviation
 from lerobot_rfmp.geometry.quaternions import continuous_hemisphere, quaternion_distance
-from lerobot_rfmp.lasa.data import ALL_MANIFOLDS, MANIFOLD_SPECS
-
-MANIFOLDS = ALL_MANIFOLDS
+from lerobot_rfmp.lasa.data import ALL_VARIANTS, VARIANT_SPECS
 
 
-def _factors(manifold: str, dim: int) -> tuple[Factor, ...]:
-    """The factors of a variant's policy manifold (`MANIFOLD_SPECS`) on points of dimension `dim`: Euclidean
+def _factors(variant: str, dim: int) -> tuple[Factor, ...]:
+    """The factors of a variant's policy manifold (`VARIANT_SPECS`) on points of dimension `dim`: Euclidean
     factors are min-max normalized, sphere factors are unit vectors, quaternion factors are compared up to sign."""
-    return factor_slices(MANIFOLD_SPECS[manifold], dim)
+    return factor_slices(VARIANT_SPECS[variant], dim)
 
 
-def _has_quaternions(manifold: str, dim: int) -> bool:
-    return any(factor.holds_quaternions for factor in _factors(manifold, dim))
+def _has_quaternions(variant: str, dim: int) -> bool:
+    return any(factor.holds_quaternions for factor in _factors(variant, dim))
 
 
-def dtw_distance(a: np.ndarray, b: np.ndarray, manifold: str = "euclidean") -> float:
+def dtw_distance(a: np.ndarray, b: np.ndarray, variant: str = "euclidean") -> float:
     """Dynamic time warping distance between the trajectories a (n, D) and b (m, D).
 
     The square root of the sum, over the pairs of points matched by the optimal warping path, of their squared
@@ -35,10 +33,10 @@ def dtw_distance(a: np.ndarray, b: np.ndarray, manifold: str = "euclidean") -> f
     S^2), the `pointwise_distance` of the factors on "orientation" and "pose". It is not divided by the length of
     the path, so it grows with the number of points: compare trajectories sampled alike.
     """
-    _check_manifold(manifold)
-    if _has_quaternions(manifold, np.shape(a)[-1]):
+    _check_variant(variant)
+    if _has_quaternions(variant, np.shape(a)[-1]):
         a, b = _as_points(a, "a"), _as_points(b, "b")
-        return float(np.sqrt(_warped_cost(_squared_distances(a[:, None], b[None], manifold))))
+        return float(np.sqrt(_warped_cost(_squared_distances(a[:, None], b[None], variant))))
     # The C implementation is far faster than the pure Python default; it needs writable float64 copies.
     a, b = np.array(a, dtype=np.float64, order="C"), np.array(b, dtype=np.float64, order="C")
     return float(dtw_ndim.distance(a, b, use_c=True))
@@ -58,10 +56,10 @@ def _warped_cost(cost: np.ndarray) -> float:
     return float(total[n, m])
 
 
-def _squared_distances(a: np.ndarray, b: np.ndarray, manifold: str) -> np.ndarray:
+def _squared_distances(a: np.ndarray, b: np.ndarray, variant: str) -> np.ndarray:
     """The squared `pointwise_distance` of a product variant, broadcast over the leading dimensions."""
     squared = 0.0
-    for factor in _factors(manifold, a.shape[-1]):
+    for factor in _factors(variant, a.shape[-1]):
         part = factor.part
         if factor.holds_quaternions:
             squared = squared + quaternion_distance(a[..., part], b[..., part]) ** 2
@@ -70,7 +68,7 @@ def _squared_distances(a: np.ndarray, b: np.ndarray, manifold: str) -> np.ndarra
     return squared
 
 
-def pointwise_distance(a: np.ndarray, b: np.ndarray, manifold: str) -> np.ndarray:
+def pointwise_distance(a: np.ndarray, b: np.ndarray, variant: str) -> np.ndarray:
     """The distance between points a and b (..., D) in the coordinates of `normalized_coordinates`, broadcast: the
     local distance of DTWD and of the LASA environment's reward.
 
@@ -79,10 +77,10 @@ def pointwise_distance(a: np.ndarray, b: np.ndarray, manifold: str) -> np.ndarra
     quaternion the geodesic distance on S^3 to the nearer of q and -q, arccos |<q_a, q_b>| in [0, pi / 2] (half the
     rotation angle; `lerobot_rfmp.geometry.quaternions.quaternion_distance`), so q and -q are at distance 0.
     """
-    _check_manifold(manifold)
+    _check_variant(variant)
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    if _has_quaternions(manifold, a.shape[-1]):
-        return np.sqrt(_squared_distances(a, b, manifold))
+    if _has_quaternions(variant, a.shape[-1]):
+        return np.sqrt(_squared_distances(a, b, variant))
     return np.linalg.norm(a - b, axis=-1)
 
 
@@ -91,9 +89,9 @@ def pointwise_distance(a: np.ndarray, b: np.ndarray, manifold: str) -> np.ndarra
 # (before the environment normalizes them onto S^2).
 
 
-def _check_manifold(manifold: str) -> None:
-    if manifold not in MANIFOLDS:
-        raise ValueError(f"`manifold` must be one of {MANIFOLDS}. Got {manifold!r}.")
+def _check_variant(variant: str) -> None:
+    if variant not in ALL_VARIANTS:
+        raise ValueError(f"`variant` must be one of {ALL_VARIANTS}. Got {variant!r}.")
 
 
 def _as_points(points: np.ndarray, name: str, min_length: int = 1) -> np.ndarray:
@@ -104,7 +102,7 @@ def _as_points(points: np.ndarray, name: str, min_length: int = 1) -> np.ndarray
 
 
 def normalized_coordinates(
-    points: np.ndarray, manifold: str, low: np.ndarray | None = None, high: np.ndarray | None = None
+    points: np.ndarray, variant: str, low: np.ndarray | None = None, high: np.ndarray | None = None
 ) -> np.ndarray:
     """The coordinates in which all metrics are computed.
 
@@ -116,13 +114,13 @@ def normalized_coordinates(
 
     points: (..., D). Returns float64 (..., D).
     """
-    _check_manifold(manifold)
+    _check_variant(variant)
     points = np.asarray(points, dtype=np.float64)
-    euclidean = [factor.part for factor in _factors(manifold, points.shape[-1]) if not factor.is_sphere]
+    euclidean = [factor.part for factor in _factors(variant, points.shape[-1]) if not factor.is_sphere]
     if not euclidean:
         return points
     if low is None or high is None:
-        raise ValueError(f"On {manifold!r} the normalization needs the demonstrations' `low` and `high`.")
+        raise ValueError(f"On {variant!r} the normalization needs the demonstrations' `low` and `high`.")
     low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
     normalized = points.copy()
     for part in euclidean:
@@ -130,13 +128,13 @@ def normalized_coordinates(
     return normalized
 
 
-def continuous_quaternions(points: np.ndarray, manifold: str) -> np.ndarray:
+def continuous_quaternions(points: np.ndarray, variant: str) -> np.ndarray:
     """The sequence of points (N, D) with the hemisphere of each quaternion factor made continuous along it
     (`lerobot_rfmp.geometry.quaternions.continuous_hemisphere`): the same orientations, without the jumps from q to -q that
     would count as jerk. The points themselves on "euclidean" and "sphere"."""
     points = np.asarray(points, dtype=np.float64)
     continuous = points.copy()
-    for factor in _factors(manifold, points.shape[-1]):
+    for factor in _factors(variant, points.shape[-1]):
         if factor.holds_quaternions:
             continuous[..., factor.part] = continuous_hemisphere(points[..., factor.part])
     return continuous
@@ -148,7 +146,7 @@ def demonstration_bounds(demonstrations: np.ndarray) -> tuple[np.ndarray, np.nda
     return points.min(axis=0), points.max(axis=0)
 
 
-def dtw_to_demonstration(rollout: np.ndarray, demonstrations: np.ndarray, demo_index: int, manifold: str) -> float:
+def dtw_to_demonstration(rollout: np.ndarray, demonstrations: np.ndarray, demo_index: int, variant: str) -> float:
     """DTWD: the DTW distance between a rollout and the demonstration it starts from.
 
     DTWD = `dtw_distance`(n(rollout), n(demonstrations[demo_index])): the square root of the sum, over the pairs
@@ -163,7 +161,7 @@ def dtw_to_demonstration(rollout: np.ndarray, demonstrations: np.ndarray, demo_i
     rollout: (N, D) visited positions, the start included; demonstrations: (n_demos, T, D); demo_index: the
     demonstration whose start the rollout began from (`info["demo_index"]` of the LASA environment's reset).
     """
-    _check_manifold(manifold)
+    _check_variant(variant)
     demonstrations = np.asarray(demonstrations, dtype=np.float64)
     if demonstrations.ndim != 3:
         raise ValueError(f"`demonstrations` must have shape (n_demos, T, D). Got {demonstrations.shape}.")
@@ -172,9 +170,9 @@ def dtw_to_demonstration(rollout: np.ndarray, demonstrations: np.ndarray, demo_i
     rollout = _as_points(rollout, "rollout")
     low, high = demonstration_bounds(demonstrations)
     return dtw_distance(
-        normalized_coordinates(rollout, manifold, low, high),
-        normalized_coordinates(demonstrations[demo_index], manifold, low, high),
-        manifold,
+        normalized_coordinates(rollout, variant, low, high),
+        normalized_coordinates(demonstrations[demo_index], variant, low, high),
+        variant,
     )
 
 
@@ -193,7 +191,7 @@ def mean_squared_jerk(positions: np.ndarray, dt: float = 1.0) -> float:
     return float(np.mean(np.sum(jerk**2, axis=-1)))
 
 
-def demonstration_jerk(demonstrations: np.ndarray, manifold: str, dt: float) -> float:
+def demonstration_jerk(demonstrations: np.ndarray, variant: str, dt: float) -> float:
     """The demonstrations' own mean squared jerk: `mean_squared_jerk` of each demonstration (n_demos, T, D), in the
     coordinates of `rollout_metrics` (same bounds, quaternions made continuous), averaged over the demonstrations.
     A rollout's "jerk_ratio" divides its mean squared jerk by this."""
@@ -202,7 +200,7 @@ def demonstration_jerk(demonstrations: np.ndarray, manifold: str, dt: float) -> 
     return float(
         np.mean(
             [
-                mean_squared_jerk(normalized_coordinates(continuous_quaternions(d, manifold), manifold, low, high), dt)
+                mean_squared_jerk(normalized_coordinates(continuous_quaternions(d, variant), variant, low, high), dt)
                 for d in demonstrations
             ]
         )
@@ -241,15 +239,15 @@ def log_dimensionless_jerk(positions: np.ndarray, dt: float = 1.0) -> float:
     return float(-np.log(duration**3 / peak_speed**2 * squared_jerk_integral))
 
 
-def _unit_norm_deviations(actions: np.ndarray, manifold: str) -> np.ndarray:
+def _unit_norm_deviations(actions: np.ndarray, variant: str) -> np.ndarray:
     """| ||a_f|| - 1 | of each action's worst sphere factor (`unit_norm_deviation`): 0 on R^2, inf where an action
     is not finite."""
-    _check_manifold(manifold)
+    _check_variant(variant)
     actions = torch.tensor(_as_points(actions, "actions"))
-    return unit_norm_deviation(actions, MANIFOLD_SPECS[manifold]).numpy()
+    return unit_norm_deviation(actions, VARIANT_SPECS[variant]).numpy()
 
 
-def fraction_on_manifold(actions: np.ndarray, manifold: str, atol: float = 1e-3) -> float:
+def fraction_on_manifold(actions: np.ndarray, variant: str, atol: float = 1e-3) -> float:
     """The fraction of actions that lie on the manifold.
 
     On R^2 every finite action is on the manifold; on S^2 and on "orientation" an action a is on it when
@@ -259,17 +257,17 @@ def fraction_on_manifold(actions: np.ndarray, manifold: str, atol: float = 1e-3)
 
     actions: (N, D) with N >= 1.
     """
-    return float(np.mean(_unit_norm_deviations(actions, manifold) <= atol))
+    return float(np.mean(_unit_norm_deviations(actions, variant) <= atol))
 
 
-def largest_norm_deviation(actions: np.ndarray, manifold: str) -> float:
+def largest_norm_deviation(actions: np.ndarray, variant: str) -> float:
     """The largest | ||a|| - 1 | of the actions' unit-norm factors (the whole action on S^2 and "orientation", the
     quaternion on "pose"); 0.0 on R^2, which has none, and inf when an action is not finite. Compute it on the raw
     policy outputs, like `fraction_on_manifold`.
 
     actions: (N, D) with N >= 1.
     """
-    return float(_unit_norm_deviations(actions, manifold).max())
+    return float(_unit_norm_deviations(actions, variant).max())
 
 
 def rollout_metrics(
@@ -277,7 +275,7 @@ def rollout_metrics(
     actions: np.ndarray,
     demonstrations: np.ndarray,
     demo_index: int,
-    manifold: str,
+    variant: str,
     dt: float,
 ) -> dict[str, float]:
     """All per-rollout metrics of one episode: {"dtwd", "ldlj", "mean_squared_jerk", "jerk_ratio",
@@ -290,26 +288,26 @@ def rollout_metrics(
     coordinates of `normalized_coordinates`, like DTWD: on "orientation" and "pose" that is the Euclidean embedding
     (the quaternion as a vector of R^4, after `continuous_quaternions`), not the manifold's own derivatives.
     """
-    normalized = _jerk_coordinates(rollout, demonstrations, manifold)
+    normalized = _jerk_coordinates(rollout, demonstrations, variant)
     jerk = mean_squared_jerk(normalized, dt)
     return {
-        "dtwd": dtw_to_demonstration(rollout, demonstrations, demo_index, manifold),
+        "dtwd": dtw_to_demonstration(rollout, demonstrations, demo_index, variant),
         "ldlj": log_dimensionless_jerk(normalized, dt),
         "mean_squared_jerk": jerk,
-        "jerk_ratio": jerk / demonstration_jerk(demonstrations, manifold, dt),
-        "fraction_on_manifold": fraction_on_manifold(actions, manifold),
-        "largest_norm_deviation": largest_norm_deviation(actions, manifold),
+        "jerk_ratio": jerk / demonstration_jerk(demonstrations, variant, dt),
+        "fraction_on_manifold": fraction_on_manifold(actions, variant),
+        "largest_norm_deviation": largest_norm_deviation(actions, variant),
     }
 
 
-def jerk_ratio(rollout: np.ndarray, demonstrations: np.ndarray, manifold: str, dt: float) -> float:
+def jerk_ratio(rollout: np.ndarray, demonstrations: np.ndarray, variant: str, dt: float) -> float:
     """`rollout_metrics`' "jerk_ratio" alone: the rollout's mean squared jerk over the demonstrations' own."""
-    jerk = mean_squared_jerk(_jerk_coordinates(rollout, demonstrations, manifold), dt)
-    return jerk / demonstration_jerk(demonstrations, manifold, dt)
+    jerk = mean_squared_jerk(_jerk_coordinates(rollout, demonstrations, variant), dt)
+    return jerk / demonstration_jerk(demonstrations, variant, dt)
 
 
-def _jerk_coordinates(rollout: np.ndarray, demonstrations: np.ndarray, manifold: str) -> np.ndarray:
+def _jerk_coordinates(rollout: np.ndarray, demonstrations: np.ndarray, variant: str) -> np.ndarray:
     """The rollout (N, D) in the coordinates the jerk metrics use (see `rollout_metrics`)."""
     rollout = _as_points(rollout, "rollout", min_length=4)
     low, high = demonstration_bounds(demonstrations)
-    return normalized_coordinates(continuous_quaternions(rollout, manifold), manifold, low, high)
+    return normalized_coordinates(continuous_quaternions(rollout, variant), variant, low, high)

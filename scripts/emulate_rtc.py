@@ -3,7 +3,7 @@ DTWD, jerk and the distance of the actions from the manifold per (consumed, drop
 
 Usage:
     OMP_NUM_THREADS=1 python scripts/emulate_rtc.py --checkpoint outputs/rfmp_sphere/checkpoints/last/pretrained_model \\
-        --manifold sphere --output outputs/rtc_emulation/sphere.json
+        --variant sphere --output outputs/rtc_emulation/sphere.json
 
 CONSUMED actions are executed while a chunk is computed, LeRobot's queue drops its first DROPPED rows and the policy
 is told the inference delay DELAY (`--case CONSUMED:DROPPED:DELAY`, repeatable). Prints a Markdown table and writes

@@ -3,7 +3,7 @@ inference times of 0 to 3 control steps: success, DTWD, jerk and the share of ac
 
 Usage:
     OMP_NUM_THREADS=1 python scripts/rollout_rtc.py --checkpoint outputs/rfmp_sphere/checkpoints/last/pretrained_model \\
-        --manifold sphere --output-dir outputs/rollout_rtc_sphere
+        --variant sphere --output-dir outputs/rollout_rtc_sphere
 
 One `lerobot-rollout --strategy.type=episodic` run per mode, inference time and seed (7 demonstration starts by
 default); the episodes are recorded as LeRobotDatasets under OUTPUT_DIR/datasets and measured from there. Prints a

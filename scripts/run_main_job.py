@@ -3,7 +3,7 @@ its own rollouts, and write a PNG of the rollouts and the metrics (`experiments.
 
 Usage: `python scripts/run_main_job.py --output-dir outputs/main` (what `make main` runs). Each step is skipped when
 its output exists, so an interrupted run resumes; `--fresh` starts over (it deletes only
-an output directory the job made, marked by its `.rfmp_main_job` file). `--shape WShape --manifolds sphere` runs the
+an output directory the job made, marked by its `.rfmp_main_job` file). `--shape WShape --variants sphere` runs the
 same pipeline, with the same training settings, on another LASA shape.
 """
 

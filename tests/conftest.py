@@ -8,20 +8,21 @@ import pytest
 from helpers.commands import BIN, run
 
 from lerobot_rfmp.datasets.convert_lasa import convert_lasa
+from lerobot_rfmp.lasa import VARIANT_SPECS
 
 
 @pytest.fixture(scope="session")
 def sshape_dataset(tmp_path_factory) -> Callable[..., Path]:
-    """`sshape_dataset(manifold, images=True, environment_state=False)`: the root of the LASA Sshape converted with
+    """`sshape_dataset(variant, images=True, environment_state=False)`: the root of the LASA Sshape converted with
     those options, converted on first use and shared by every test after it (tests only read it)."""
     converted: dict[tuple, Path] = {}
 
-    def get(manifold: str, images: bool = True, environment_state: bool = False) -> Path:
-        key = (manifold, images, environment_state)
+    def get(variant: str, images: bool = True, environment_state: bool = False) -> Path:
+        key = (variant, images, environment_state)
         if key not in converted:
-            name = f"sshape_{manifold}" + ("_images" if images else "") + ("_envstate" if environment_state else "")
+            name = f"sshape_{variant}" + ("_images" if images else "") + ("_envstate" if environment_state else "")
             root = tmp_path_factory.mktemp("datasets") / name
-            converted[key] = convert_lasa("Sshape", manifold, root, images=images, environment_state=environment_state)
+            converted[key] = convert_lasa("Sshape", variant, root, images=images, environment_state=environment_state)
         return converted[key]
 
     return get
@@ -29,21 +30,21 @@ def sshape_dataset(tmp_path_factory) -> Callable[..., Path]:
 
 @pytest.fixture(scope="session")
 def rfmp_checkpoint(tmp_path_factory, sshape_dataset) -> Callable[..., Path]:
-    """`rfmp_checkpoint(manifold, *flags)`: the `pretrained_model` of a 20-step `lerobot-train --policy.type=rfmp
-    --policy.manifold=MANIFOLD` with the further `flags` on the state-only LASA Sshape of that manifold (untrained,
+    """`rfmp_checkpoint(variant, *flags)`: the `pretrained_model` of a 20-step `lerobot-train --policy.type=rfmp
+    --policy.manifold=VARIANT_SPECS[variant]` with the further `flags` on the state-only LASA Sshape of that variant (untrained,
     but a real checkpoint), trained on first use and shared by every test after it (tests only read it)."""
     trained: dict[tuple[str, ...], Path] = {}
 
-    def get(manifold: str, *flags: str) -> Path:
-        key = (manifold, *flags)
+    def get(variant: str, *flags: str) -> Path:
+        key = (variant, *flags)
         if key not in trained:
-            output_dir = tmp_path_factory.mktemp("checkpoints") / f"rfmp_{manifold}"
+            output_dir = tmp_path_factory.mktemp("checkpoints") / f"rfmp_{variant}"
             run(
                 BIN / "lerobot-train",
                 "--policy.type=rfmp",
-                f"--policy.manifold={manifold}",
-                f"--dataset.repo_id=local/lasa_sshape_{manifold}",
-                f"--dataset.root={sshape_dataset(manifold, images=False)}",
+                f"--policy.manifold={VARIANT_SPECS[variant]}",
+                f"--dataset.repo_id=local/lasa_sshape_{variant}",
+                f"--dataset.root={sshape_dataset(variant, images=False)}",
                 "--policy.device=cpu",
                 "--policy.push_to_hub=false",
                 "--policy.references_per_sample=16",

@@ -53,7 +53,7 @@ def test_lerobot_eval_of_a_checkpoint_on_another_manifold_says_so(rfmp_checkpoin
         BIN / "lerobot-eval",
         f"--policy.path={rfmp_checkpoint('euclidean')}",
         "--env.type=lasa",
-        "--env.manifold=sphere",
+        "--env.variant=sphere",
         "--eval.n_episodes=1",
         "--eval.batch_size=1",
         "--policy.device=cpu",
@@ -118,7 +118,7 @@ def test_main_job_converts_into_an_empty_data_folder_and_fresh_starts_over_in_it
 @pytest.mark.parametrize(
     ("module", "argv"),
     [
-        (rtc_emulation, ["--checkpoint", "unused", "--manifold", "euclidean", "--output"]),
+        (rtc_emulation, ["--checkpoint", "unused", "--variant", "euclidean", "--output"]),
         (continuation, ["--run", "a=unused:Sshape:euclidean", "--output"]),
     ],
 )

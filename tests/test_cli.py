@@ -30,9 +30,9 @@ def test_lerobot_discovers_the_installed_plugin():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("manifold", list(DIMS))
-def test_lerobot_train_then_lerobot_eval(manifold, rfmp_checkpoint, tmp_path):
-    checkpoint = rfmp_checkpoint(manifold)  # a real 20-step lerobot-train, shared with other tests
+@pytest.mark.parametrize("variant", list(DIMS))
+def test_lerobot_train_then_lerobot_eval(variant, rfmp_checkpoint, tmp_path):
+    checkpoint = rfmp_checkpoint(variant)  # a real 20-step lerobot-train, shared with other tests
     for name in (
         "config.json",
         "model.safetensors",
@@ -41,18 +41,18 @@ def test_lerobot_train_then_lerobot_eval(manifold, rfmp_checkpoint, tmp_path):
         "policy_postprocessor.json",
     ):
         assert (checkpoint / name).exists(), name
-    assert json.loads((checkpoint / "config.json").read_text())["manifold"] == manifold
+    assert json.loads((checkpoint / "config.json").read_text())["manifold"] == variant
 
     eval_dir = tmp_path / "eval"
-    lerobot_eval_on_lasa(checkpoint, eval_dir, manifold, "--env.episode_length=60")
+    lerobot_eval_on_lasa(checkpoint, eval_dir, variant, "--env.episode_length=60")
     assert list((eval_dir / "videos").rglob("*.mp4")), "lerobot-eval wrote no video"
 
-    assert_checkpoint_acts_like_lerobots_own_load(checkpoint, manifold)
+    assert_checkpoint_acts_like_lerobots_own_load(checkpoint, variant)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("manifold", "encoder_flags"),
+    ("variant", "encoder_flags"),
     [
         # The visuomotor config: ResNet-18 cut after stage 2, bfloat16 mixed precision on the CPU.
         ("sphere", []),
@@ -60,13 +60,13 @@ def test_lerobot_train_then_lerobot_eval(manifold, rfmp_checkpoint, tmp_path):
         ("euclidean", ["--policy.image_encoder_stages=4", "--policy.use_amp=false"]),
     ],
 )
-def test_visuomotor_lerobot_train_then_lerobot_eval_from_pixels(manifold, encoder_flags, sshape_dataset, tmp_path):
-    config_path = Path(__file__).parent.parent / "configs" / f"rfmp_lasa_sshape_{manifold}_visuomotor.json"
+def test_visuomotor_lerobot_train_then_lerobot_eval_from_pixels(variant, encoder_flags, sshape_dataset, tmp_path):
+    config_path = Path(__file__).parent.parent / "configs" / f"rfmp_lasa_sshape_{variant}_visuomotor.json"
     train_dir = tmp_path / "train"
     run(
         str(BIN / "lerobot-train"),
         f"--config_path={config_path}",
-        f"--dataset.root={sshape_dataset(manifold)}",
+        f"--dataset.root={sshape_dataset(variant)}",
         "--policy.references_per_sample=4",
         *encoder_flags,
         "--steps=2",
@@ -78,18 +78,18 @@ def test_visuomotor_lerobot_train_then_lerobot_eval_from_pixels(manifold, encode
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     config = json.loads((checkpoint / "config.json").read_text())
     assert config["use_state"] is False and "observation.image" in config["input_features"]
-    assert (config["image_encoder_stages"], config["use_amp"]) == ((2, True) if manifold == "sphere" else (4, False))
+    assert (config["image_encoder_stages"], config["use_amp"]) == ((2, True) if variant == "sphere" else (4, False))
     image = torch.rand(1, 3, 48, 48)
     # Loaded back, the policy acts in float32 (no autocast) and exactly as LeRobot's own loading does.
-    assert_checkpoint_acts_like_lerobots_own_load(checkpoint, manifold, {"observation.image": image})
-    if manifold == "euclidean":
+    assert_checkpoint_acts_like_lerobots_own_load(checkpoint, variant, {"observation.image": image})
+    if variant == "euclidean":
         return  # one evaluation from pixels: the pixel path of lerobot-eval does not depend on the encoder
     lerobot_eval_on_lasa(
-        checkpoint, tmp_path / "eval", manifold, "--env.obs_type=pixels", "--env.episode_length=12", episodes=1
+        checkpoint, tmp_path / "eval", variant, "--env.obs_type=pixels", "--env.episode_length=12", episodes=1
     )
 
 
-def assert_checkpoint_acts_like_lerobots_own_load(checkpoint: Path, manifold: str, images: dict | None = None) -> None:
+def assert_checkpoint_acts_like_lerobots_own_load(checkpoint: Path, variant: str, images: dict | None = None) -> None:
     """The checkpoint loaded by `RFMPPolicy.from_pretrained` and by LeRobot's `make_policy` act identically, in
     float32, with the state fed back (and the same `images` at every step, if given)."""
     from lerobot.configs.policies import PreTrainedConfig
@@ -104,12 +104,12 @@ def assert_checkpoint_acts_like_lerobots_own_load(checkpoint: Path, manifold: st
     config = PreTrainedConfig.from_pretrained(checkpoint)
     config.pretrained_path = checkpoint
     factory = make_policy(
-        config, env_cfg=LasaEnvConfig(manifold=manifold, obs_type="pixels_agent_pos" if images else "state")
+        config, env_cfg=LasaEnvConfig(variant=variant, obs_type="pixels_agent_pos" if images else "state")
     ).eval()
     preprocessor, postprocessor = make_pre_post_processors(config, pretrained_path=str(checkpoint))
     state = (
         torch.tensor([[-40.0, 30.0]])
-        if manifold == "euclidean"
+        if variant == "euclidean"
         else torch.nn.functional.normalize(torch.tensor([[0.3, 0.2, 1.0]]), dim=-1)
     )
     for step in range(6):
@@ -121,5 +121,5 @@ def assert_checkpoint_acts_like_lerobots_own_load(checkpoint: Path, manifold: st
         assert a.dtype == torch.float32
         torch.testing.assert_close(a, b, rtol=0, atol=0)
         state = postprocessor(a)
-    if manifold == "sphere":
+    if variant == "sphere":
         torch.testing.assert_close(state.norm(dim=-1), torch.ones(1), atol=1e-5, rtol=0)

@@ -71,11 +71,11 @@ def test_jerk_metrics_reject_bad_input():
         mean_squared_jerk(np.zeros((10, 2)), dt=0.0)
 
 
-@pytest.mark.parametrize("manifold", ["euclidean", "sphere"])
-def test_dtw_of_a_demonstration_to_itself_is_zero(manifold):
-    demos = load_demonstrations("Sshape", manifold)
-    assert dtw_to_demonstration(demos.positions[3], demos.positions, 3, manifold) == 0.0
-    assert dtw_to_demonstration(demos.positions[3], demos.positions, 2, manifold) > 0.0
+@pytest.mark.parametrize("variant", ["euclidean", "sphere"])
+def test_dtw_of_a_demonstration_to_itself_is_zero(variant):
+    demos = load_demonstrations("Sshape", variant)
+    assert dtw_to_demonstration(demos.positions[3], demos.positions, 3, variant) == 0.0
+    assert dtw_to_demonstration(demos.positions[3], demos.positions, 2, variant) > 0.0
 
 
 def test_dtw_is_computed_in_normalized_coordinates_on_the_plane():
@@ -112,7 +112,7 @@ def test_fraction_on_manifold():
     assert fraction_on_manifold(np.array([[0.0, 0.0, 1.0005]]), "sphere", atol=1e-4) == 0.0
     assert fraction_on_manifold(np.array([[np.nan, 0.0, 1.0]]), "sphere") == 0.0
     assert fraction_on_manifold(np.array([[5.0, -3.0], [np.inf, 0.0]]), "euclidean") == 0.5
-    with pytest.raises(ValueError, match="manifold"):
+    with pytest.raises(ValueError, match="variant"):
         fraction_on_manifold(on, "torus")
 
 
@@ -125,7 +125,7 @@ def test_largest_norm_deviation():
     # On a pose only the quaternion [3:7] counts: the position and gripper are Euclidean.
     pose = np.array([[9.0, 9.0, 9.0, 0.0, 1.0, 0.0, 0.0, 5.0], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.002, 0.0]])
     assert largest_norm_deviation(pose, "pose") == pytest.approx(0.002)
-    with pytest.raises(ValueError, match="manifold"):
+    with pytest.raises(ValueError, match="variant"):
         largest_norm_deviation(actions, "torus")
 
 

@@ -37,14 +37,14 @@ def test_wheel_trains_and_evaluates_outside_the_repository(tmp_path):
     location = run(python, "-c", "import lerobot_rfmp; print(lerobot_rfmp.__file__)", cwd=work, env=env)
     assert str(fresh_site) in location and str(REPOSITORY) not in location
 
-    run(venv / "bin" / "lerobot-rfmp-convert-lasa", "--shape", "Sshape", "--manifold", "sphere", "--root",
+    run(venv / "bin" / "lerobot-rfmp-convert-lasa", "--shape", "Sshape", "--variant", "sphere", "--root",
         work / "data", "--no-images", cwd=work, env=env)  # fmt: skip
     run(python, "-m", "lerobot.scripts.lerobot_train", "--policy.type=rfmp", "--dataset.repo_id=local/sshape",
         "--dataset.root=data", "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.references_per_sample=8",
         "--steps=5", "--batch_size=2", "--save_freq=5", "--env_eval_freq=0", "--num_workers=0",
         "--wandb.enable=false", "--output_dir=train", cwd=work, env=env)  # fmt: skip
     run(python, "-m", "lerobot.scripts.lerobot_eval", "--policy.path=train/checkpoints/last/pretrained_model",
-        "--env.type=lasa", "--env.task=Sshape", "--env.manifold=sphere", "--env.episode_length=20",
+        "--env.type=lasa", "--env.task=Sshape", "--env.variant=sphere", "--env.episode_length=20",
         "--eval.n_episodes=1", "--eval.batch_size=1", "--eval.use_async_envs=false", "--output_dir=eval",
         cwd=work, env=env)  # fmt: skip
     assert (work / "eval" / "eval_info.json").is_file()

@@ -1,4 +1,4 @@
-"""Convert the LASA demonstrations of one shape and manifold to a local LeRobotDataset (format v3.0).
+"""Convert the LASA demonstrations of one shape and variant to a local LeRobotDataset (format v3.0).
 
 One episode per demonstration, one frame per step (200):
 
@@ -21,7 +21,7 @@ Every state and action feature declares its policy manifold in `meta/info.json`,
 `features[key]["info"]["manifold"]` ("euclidean", "sphere" or "euclidean:3,sphere:4,euclidean:1"; read it with
 `lerobot_rfmp.policy.feature_manifolds.feature_manifold`).
 
-Usage: `lerobot-rfmp-convert-lasa --shape Sshape --manifold sphere --root data/lasa_sshape_sphere`, then train with
+Usage: `lerobot-rfmp-convert-lasa --shape Sshape --variant sphere --root data/lasa_sshape_sphere`, then train with
 `lerobot-train --dataset.repo_id=local/lasa_sshape_sphere --dataset.root=data/lasa_sshape_sphere ...`.
 
 With `--repo-id USER/NAME --push-to-hub` the converted dataset is also published with LeRobot's
@@ -42,10 +42,10 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_IMAGES
 from lerobot_rfmp.datasets.writing import DatasetRootError, staged_dataset
 from lerobot_rfmp.hub.checks import MissingHubTokenError, check_repo_id, check_token
 from lerobot_rfmp.lasa import (
-    ALL_MANIFOLDS,
+    ALL_VARIANTS,
     AVAILABLE_SHAPES,
-    MANIFOLD_SPECS,
-    MANIFOLDS,
+    VARIANT_SPECS,
+    VARIANTS,
     LasaDemonstrations,
     load_demonstrations,
     render_observation_image,
@@ -58,43 +58,43 @@ from lerobot_rfmp.policy.feature_manifolds import with_commanded_feature, with_m
 _AXIS_NAMES = {"euclidean": ["x", "y"], "sphere": ["x", "y", "z"], **POSE_AXIS_NAMES}
 
 
-def default_repo_id(shape: str, manifold: str) -> str:
+def default_repo_id(shape: str, variant: str) -> str:
     """The dataset's label, e.g. "local/lasa_sshape_sphere" (nothing is pushed: it only names the local dataset)."""
-    return f"local/lasa_{shape.lower()}_{manifold}"
+    return f"local/lasa_{shape.lower()}_{variant}"
 
 
-def default_images(manifold: str) -> bool:
-    """Whether a dataset of `manifold` has images unless told otherwise: on R^2 and S^2 only."""
-    return manifold in MANIFOLDS
+def default_images(variant: str) -> bool:
+    """Whether a dataset of `variant` has images unless told otherwise: on R^2 and S^2 only."""
+    return variant in VARIANTS
 
 
-def _check_images(manifold: str, images: bool | None) -> bool:
-    """`images`, or the manifold's default where None. Raises ValueError for images of a state-only variant."""
+def _check_images(variant: str, images: bool | None) -> bool:
+    """`images`, or the variant's default where None. Raises ValueError for images of a state-only variant."""
     if images is None:
-        return default_images(manifold)
-    if images and not default_images(manifold):
+        return default_images(variant)
+    if images and not default_images(variant):
         raise ValueError(
-            f"The LASA {manifold!r} datasets are state-only: there is no picture of an orientation or a pose path. "
+            f"The LASA {variant!r} datasets are state-only: there is no picture of an orientation or a pose path. "
             "Convert them without images (the default for them)."
         )
     return images
 
 
 def dataset_features(
-    manifold: str,
+    variant: str,
     images: bool | None = None,
     environment_state: bool = False,
     cameras: tuple[str, ...] | None = None,
     image_size: int = 96,
 ) -> dict[str, dict]:
     """The LeRobot feature specification of a converted LASA dataset; the state and action features declare their
-    manifold and the action declares that it commands the state, its next value
-    (`lerobot_rfmp.policy.feature_manifolds`). `images=None` takes `default_images(manifold)`; `cameras` replace
+    variant and the action declares that it commands the state, its next value
+    (`lerobot_rfmp.policy.feature_manifolds`). `images=None` takes `default_images(variant)`; `cameras` replace
     the 48x48 picture by RGB cameras of side `image_size`."""
-    images = _check_images(manifold, images)
-    names = _AXIS_NAMES[manifold]
+    images = _check_images(variant, images)
+    names = _AXIS_NAMES[variant]
     vector = {"dtype": "float32", "shape": (len(names),), "names": names}
-    vector = with_manifold(vector, MANIFOLD_SPECS[manifold])
+    vector = with_manifold(vector, VARIANT_SPECS[variant])
     features = {OBS_STATE: vector, ACTION: with_commanded_feature(vector, OBS_STATE)}
     if environment_state:
         features[OBS_ENV_STATE] = vector
@@ -126,16 +126,16 @@ def _add_episodes(
                 frame[OBS_ENV_STATE] = state
             path = episode_states[: k + 1]
             if images and cameras is None:
-                frame[OBS_IMAGE] = render_observation_image(path, demos.manifold, demos.positions)
+                frame[OBS_IMAGE] = render_observation_image(path, demos.variant, demos.positions)
             for name, key in zip(cameras or (), _camera_keys(cameras or ()), strict=True):
-                frame[key] = render_camera(path, demos.manifold, demos.positions, name, image_size)
+                frame[key] = render_camera(path, demos.variant, demos.positions, name, image_size)
             dataset.add_frame(frame)
         dataset.save_episode()
 
 
 def convert_lasa(
     shape: str,
-    manifold: str,
+    variant: str,
     root: str | Path,
     repo_id: str | None = None,
     images: bool | None = None,
@@ -143,7 +143,7 @@ def convert_lasa(
     cameras: tuple[str, ...] | list[str] | None = None,
     image_size: int = 96,
 ) -> Path:
-    """Write the LeRobotDataset of `shape` on `manifold` (one of `ALL_MANIFOLDS`) to `root` and return `root`.
+    """Write the LeRobotDataset of `shape` on `variant` (one of `ALL_VARIANTS`) to `root` and return `root`.
 
     `images=False` leaves out `observation.image`, None (the default) keeps it on R^2 and S^2 and leaves it out on
     "orientation" and "pose", which have no images; `environment_state=True` adds `observation.environment_state`;
@@ -153,22 +153,22 @@ def convert_lasa(
     nothing behind.
 
     Raises:
-        ValueError: if the shape or the manifold is unknown, or `images=True` on "orientation" or "pose".
+        ValueError: if the shape or the variant is unknown, or `images=True` on "orientation" or "pose".
         DatasetRootError: if `root` exists and is not an empty directory, or cannot be created or written.
     """
-    demos = load_demonstrations(shape, manifold)
-    images = _check_images(manifold, True if cameras else images)
+    demos = load_demonstrations(shape, variant)
+    images = _check_images(variant, True if cameras else images)
     cameras = tuple(cameras) if cameras else None
     if cameras:
         check_camera_names(cameras, image_size)
-    features = dataset_features(manifold, images, environment_state, cameras, image_size)
-    with staged_dataset(root, repo_id or default_repo_id(shape, manifold), demos.fps, features) as (dataset, written):
+    features = dataset_features(variant, images, environment_state, cameras, image_size)
+    with staged_dataset(root, repo_id or default_repo_id(shape, variant), demos.fps, features) as (dataset, written):
         _add_episodes(dataset, demos, images, environment_state, cameras, image_size)
     return written
 
 
 def push_to_hub(
-    root: str | Path, repo_id: str, shape: str, manifold: str, images: bool, private: bool | None = None
+    root: str | Path, repo_id: str, shape: str, variant: str, images: bool, private: bool | None = None
 ) -> None:
     """Publish the converted dataset at `root` as the Hub dataset `repo_id` with LeRobot's own dataset push.
 
@@ -180,10 +180,10 @@ def push_to_hub(
     check_token("convert without --push-to-hub")
     dataset = LeRobotDataset(repo_id, root=root)
     dataset.push_to_hub(
-        tags=["lasa", "handwriting", "rfmp", manifold],
+        tags=["lasa", "handwriting", "rfmp", variant],
         license="other",
         private=private,
-        **lasa_dataset_card_kwargs(shape, manifold, dataset.fps, images),
+        **lasa_dataset_card_kwargs(shape, variant, dataset.fps, images),
     )
 
 
@@ -195,14 +195,14 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--shape", required=True, choices=AVAILABLE_SHAPES, metavar="NAME", help="LASA shape")
     parser.add_argument(
-        "--manifold",
+        "--variant",
         required=True,
-        choices=ALL_MANIFOLDS,
+        choices=ALL_VARIANTS,
         help="positions on the plane or the sphere, orientations on S^3 or poses on R^3 x S^3 x R (state-only)",
     )
     parser.add_argument("--root", required=True, type=Path, help="new (or empty) directory for the dataset")
     parser.add_argument(
-        "--repo-id", help="dataset id, USER/NAME to push (default label: local/lasa_<shape>_<manifold>, not pushed)"
+        "--repo-id", help="dataset id, USER/NAME to push (default label: local/lasa_<shape>_<variant>, not pushed)"
     )
     parser.add_argument(
         "--no-images",
@@ -246,12 +246,12 @@ def main(argv: list[str] | None = None) -> None:
     try:
         if args.cameras and args.images is False:
             raise ValueError("--cameras are pictures: leave out --no-images.")
-        args.images = _check_images(args.manifold, True if args.cameras else args.images)
+        args.images = _check_images(args.variant, True if args.cameras else args.images)
         if args.cameras:
             check_camera_names(args.cameras, args.image_size)
         root = convert_lasa(
             args.shape,
-            args.manifold,
+            args.variant,
             args.root,
             args.repo_id,
             args.images,
@@ -262,10 +262,10 @@ def main(argv: list[str] | None = None) -> None:
     except (DatasetRootError, ValueError) as error:
         parser.error(str(error))
     print(
-        f"Wrote the LASA {args.shape} on the {args.manifold} manifold to {root} in {time.perf_counter() - start:.1f} s."
+        f"Wrote the LASA {args.shape} on the {args.variant} variant to {root} in {time.perf_counter() - start:.1f} s."
     )
     if args.push_to_hub:
-        push_to_hub(root, args.repo_id, args.shape, args.manifold, args.images, private=args.private or None)
+        push_to_hub(root, args.repo_id, args.shape, args.variant, args.images, private=args.private or None)
         print(f"Pushed it to the Hugging Face Hub as the dataset {args.repo_id}.")
 
 

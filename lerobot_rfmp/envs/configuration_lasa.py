@@ -32,7 +32,7 @@ class LasaEnvConfig(EnvConfig):
         task: The LASA shape, one of `lerobot_rfmp.lasa.AVAILABLE_SHAPES` (e.g. "Sshape", "WShape", "Multi_L").
         fps: Steps per second. None takes the demonstrations' rate (the fps of the converted dataset); another value
             is an error, since one step of the environment is one step of the dataset.
-        manifold: "euclidean" (positions in millimetres on R^2), "sphere" (unit vectors of S^2), "orientation"
+        variant: "euclidean" (positions in millimetres on R^2), "sphere" (unit vectors of S^2), "orientation"
             (unit quaternions (qw, qx, qy, qz) of S^3; policy manifold "sphere") or "pose" ([x, y, z, qw, qx, qy,
             qz, gripper]; policy manifold "euclidean:3,sphere:4,euclidean:1"), see `lerobot_rfmp.lasa.poses`. The
             last two are state-only.
@@ -56,7 +56,7 @@ class LasaEnvConfig(EnvConfig):
 
     task: str | None = "Sshape"
     fps: int | None = None
-    manifold: str = "euclidean"
+    variant: str = "euclidean"
     start: str = "demo"
     start_noise: float = 0.05
     episode_length: int = DEFAULT_EPISODE_LENGTH
@@ -96,7 +96,7 @@ class LasaEnvConfig(EnvConfig):
                 self.features_map[f"pixels/{name}"] = f"{OBS_IMAGES}.{name}"
 
     def _checked_demonstrations(self) -> LasaDemonstrations:
-        """The demonstrations of `task` on `manifold`, after checking every setting against them."""
+        """The demonstrations of `task` on `variant`, after checking every setting against them."""
         check_settings({name: getattr(self, name) for name in SETTING_INTERVALS})
         episodes = lerobot_cli_integer(_EVALUATING_PROGRAMS, "eval.n_episodes")
         if episodes is not None and episodes < 1:
@@ -105,11 +105,11 @@ class LasaEnvConfig(EnvConfig):
                 "report it as `n_envs`, the batch of environments it makes from it). Pass --eval.n_episodes=N with "
                 "N >= 1."
             )
-        check_obs_type(self.manifold, self.obs_type)
+        check_obs_type(self.variant, self.obs_type)
         check_cameras(self.obs_type, self.cameras, self.image_size)
         if self.start not in STARTS:
             raise ValueError(f"`start` must be one of {STARTS}. Got {self.start!r}.")
-        demos = load_demonstrations(self.task, self.manifold)
+        demos = load_demonstrations(self.task, self.variant)
         if self.fps is not None and self.fps != demos.fps:
             raise ValueError(f"`fps` must be the demonstrations' rate {demos.fps} (or None). Got {self.fps}.")
         return demos
@@ -126,7 +126,7 @@ class LasaEnvConfig(EnvConfig):
     def gym_kwargs(self) -> dict:
         return {
             "shape": self.task,
-            "manifold": self.manifold,
+            "variant": self.variant,
             "obs_type": self.obs_type,
             "start": self.start,
             "start_noise": self.start_noise,

@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from lerobot_rfmp.geometry.quaternions import quaternion_distance
-from lerobot_rfmp.lasa import POSE_MANIFOLDS, load_demonstrations, render_observation_image, render_scene
+from lerobot_rfmp.lasa import POSE_VARIANTS, load_demonstrations, render_observation_image, render_scene
 from lerobot_rfmp.lasa.poses import planar_view
 from lerobot_rfmp.lasa.rendering import OBSERVATION_SIZE, check_camera_names, render_camera
 from lerobot_rfmp.metrics import demonstration_bounds, dtw_distance, normalized_coordinates, pointwise_distance
@@ -35,13 +35,13 @@ _FLOAT32_MAX = float(np.finfo(np.float32).max)
 _POSITION, _QUATERNION, _GRIPPER = slice(0, 3), slice(3, 7), slice(7, 8)
 
 
-def check_obs_type(manifold: str, obs_type: str) -> None:
+def check_obs_type(variant: str, obs_type: str) -> None:
     """Raise ValueError for an unknown `obs_type`, or for pixels on the state-only "orientation" and "pose"."""
     if obs_type not in OBS_TYPES:
         raise ValueError(f"`obs_type` must be one of {OBS_TYPES}. Got {obs_type!r}.")
-    if manifold in POSE_MANIFOLDS and obs_type in PIXEL_OBS_TYPES:
+    if variant in POSE_VARIANTS and obs_type in PIXEL_OBS_TYPES:
         raise ValueError(
-            f"The LASA {manifold!r} environment is state-only (its datasets have no images): `obs_type` must be "
+            f"The LASA {variant!r} environment is state-only (its datasets have no images): `obs_type` must be "
             f"'state' or 'environment_state_agent_pos'. Got {obs_type!r}."
         )
 
@@ -55,12 +55,12 @@ def check_cameras(obs_type: str, cameras: tuple[str, ...] | None, image_size: in
         raise ValueError(f"`cameras` are seen with `obs_type` {' or '.join(PIXEL_OBS_TYPES)}. Got {obs_type!r}.")
 
 
-def _space_bounds(manifold: str, dim: int) -> tuple[np.ndarray, np.ndarray]:
+def _space_bounds(variant: str, dim: int) -> tuple[np.ndarray, np.ndarray]:
     """The float32 (low, high) of the action and state spaces."""
-    if manifold == "euclidean":
+    if variant == "euclidean":
         return np.full(dim, -np.inf, np.float32), np.full(dim, np.inf, np.float32)
     low, high = np.full(dim, -1.0, np.float32), np.full(dim, 1.0, np.float32)
-    if manifold == "pose":
+    if variant == "pose":
         low[_POSITION], high[_POSITION] = -np.inf, np.inf
         low[_GRIPPER] = 0.0
     return low, high
@@ -81,12 +81,12 @@ def _within_float32(position: np.ndarray, what: str) -> None:
         raise ValueError(f"{what} must be within the float32 range (|x| <= 3.4e38). Got {position}.")
 
 
-def _projected(point: np.ndarray, manifold: str, what: str) -> np.ndarray:
+def _projected(point: np.ndarray, variant: str, what: str) -> np.ndarray:
     """`point` (float64, finite) on the manifold: the sphere and quaternion parts normalized, the gripper clipped.
     Raises ValueError for what cannot be projected."""
-    if manifold in ("sphere", "orientation"):
-        return _unit(point, f"{what} on the {manifold}")
-    if manifold == "pose":
+    if variant in ("sphere", "orientation"):
+        return _unit(point, f"{what} on the {variant}")
+    if variant == "pose":
         _within_float32(point[_POSITION], f"The position of {what}")
         quaternion = _unit(point[_QUATERNION], f"The quaternion of {what}")
         return np.concatenate([point[_POSITION], quaternion, np.clip(point[_GRIPPER], 0.0, 1.0)])
@@ -101,8 +101,8 @@ def check_settings(settings: dict[str, object]) -> None:
     check_numeric_settings(settings, {name: SETTING_INTERVALS[name] for name in settings})
 
 
-def project_action(action, manifold: str, dim: int) -> np.ndarray:
-    """The position (float64, shape (dim,)) an action of the LASA system on `manifold` moves to: the action checked
+def project_action(action, variant: str, dim: int) -> np.ndarray:
+    """The position (float64, shape (dim,)) an action of the LASA system on `variant` moves to: the action checked
     and projected onto the manifold as `LasaEnv` steps (see its Action Space). Shared with the simulated robot
     (`lerobot_rfmp.robots`). Raises ValueError for another shape, a value that is not finite, a position beyond the
     float32 range or a zero sphere or quaternion part."""
@@ -111,7 +111,7 @@ def project_action(action, manifold: str, dim: int) -> np.ndarray:
         raise ValueError(f"The action must have shape {(dim,)}. Got {action.shape}.")
     if not np.all(np.isfinite(action)):
         raise ValueError(f"The action must be finite. Got {action}.")
-    return _projected(action, manifold, "An action")
+    return _projected(action, variant, "An action")
 
 
 class LasaEnv(gym.Env):
@@ -198,7 +198,7 @@ class LasaEnv(gym.Env):
     ## Arguments
 
     - `shape`: a name of `lerobot_rfmp.lasa.AVAILABLE_SHAPES`, default `"Sshape"`.
-    - `manifold`: `"euclidean"`, `"sphere"`, `"orientation"` or `"pose"`.
+    - `variant`: `"euclidean"`, `"sphere"`, `"orientation"` or `"pose"`.
     - `obs_type`: `"state"`, `"pixels"`, `"pixels_agent_pos"` or `"environment_state_agent_pos"` (the first and the
       last on "orientation" and "pose").
     - `start`, `start_noise`: see Starting State (default `"demo"`, 0.05).
@@ -213,7 +213,7 @@ class LasaEnv(gym.Env):
     import gymnasium as gym
     import lerobot_rfmp.envs  # registers the id
 
-    env = gym.make("lerobot_rfmp/LASA-v0", shape="Sshape", manifold="sphere", obs_type="pixels_agent_pos")
+    env = gym.make("lerobot_rfmp/LASA-v0", shape="Sshape", variant="sphere", obs_type="pixels_agent_pos")
     ```
 
     ## Version History
@@ -226,7 +226,7 @@ class LasaEnv(gym.Env):
     def __init__(
         self,
         shape: str = "Sshape",
-        manifold: str = "euclidean",
+        variant: str = "euclidean",
         obs_type: str = "state",
         start: str = "demo",
         start_noise: float = 0.05,
@@ -236,7 +236,7 @@ class LasaEnv(gym.Env):
         cameras: tuple[str, ...] | list[str] | None = None,
         image_size: int = 96,
     ):
-        check_obs_type(manifold, obs_type)
+        check_obs_type(variant, obs_type)
         cameras = tuple(cameras) if cameras is not None else None
         check_cameras(obs_type, cameras, image_size)
         self.cameras, self.image_size = cameras, image_size
@@ -247,8 +247,8 @@ class LasaEnv(gym.Env):
                 f"`render_mode` must be None or one of {self.metadata['render_modes']}. Got {render_mode!r}."
             )
         check_settings({"start_noise": start_noise, "episode_length": episode_length, "goal_tolerance": goal_tolerance})
-        self.demos = load_demonstrations(shape, manifold)
-        self.manifold = manifold
+        self.demos = load_demonstrations(shape, variant)
+        self.variant = variant
         self.obs_type = obs_type
         self.start = start
         self.start_noise = start_noise
@@ -260,7 +260,7 @@ class LasaEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": self.demos.fps}
 
         dim = self.demos.dim
-        low, high = _space_bounds(manifold, dim)
+        low, high = _space_bounds(variant, dim)
         self.action_space = spaces.Box(low, high, shape=(dim,), dtype=np.float32)
         observation_spaces = {}
         if obs_type in ("state", "pixels_agent_pos", "environment_state_agent_pos"):
@@ -287,16 +287,16 @@ class LasaEnv(gym.Env):
 
     def _normalize(self, points: np.ndarray) -> np.ndarray:
         """The coordinates of the reward and the DTW distance (see the class docstring)."""
-        return normalized_coordinates(points, self.manifold, self._low, self._high)
+        return normalized_coordinates(points, self.variant, self._low, self._high)
 
     def _distance_to_goal(self, points: np.ndarray) -> np.ndarray:
         """The distances (..., F) of points (..., D) to the goal, one per factor (F = 3 on a pose, else 1)."""
         goal = self.demos.goal
-        if self.manifold == "sphere":
+        if self.variant == "sphere":
             return np.arccos(np.clip(points @ goal, -1.0, 1.0))[..., None]
-        if self.manifold == "orientation":
+        if self.variant == "orientation":
             return quaternion_distance(points, goal)[..., None]
-        if self.manifold == "pose":
+        if self.variant == "pose":
             position = np.linalg.norm(points[..., _POSITION] - goal[_POSITION], axis=-1)
             angle = quaternion_distance(points[..., _QUATERNION], goal[_QUATERNION])
             return np.stack([position, angle, np.abs(points[..., 7] - goal[7])], axis=-1)
@@ -310,7 +310,7 @@ class LasaEnv(gym.Env):
 
     def _noise_scale(self) -> float | np.ndarray:
         """The standard deviation of the random start noise, per ambient coordinate on a pose."""
-        if self.manifold == "pose":
+        if self.variant == "pose":
             per_factor = np.repeat(self._extent, [3, 4, 1])
             return self.start_noise * per_factor
         return self.start_noise * self._extent[0]
@@ -319,7 +319,7 @@ class LasaEnv(gym.Env):
         """Refuse a `start_noise` whose random starts overflow: a noise scale beyond float64, or positions (R^2, a
         pose's position) whose noise alone reaches the float32 range of the observations."""
         scale = np.broadcast_to(self._noise_scale(), self.demos.dim)
-        position = slice(None) if self.manifold == "euclidean" else _POSITION if self.manifold == "pose" else []
+        position = slice(None) if self.variant == "euclidean" else _POSITION if self.variant == "pose" else []
         if not np.all(np.isfinite(scale)) or np.any(scale[position] > _FLOAT32_MAX):
             raise ValueError(
                 f"`start_noise` {self.start_noise} times the demonstrations' extent {self._extent.tolist()} gives "
@@ -336,10 +336,10 @@ class LasaEnv(gym.Env):
         if "pixels" in self.observation_space.spaces:
             path = np.stack(self._path)
             if self.cameras is None:
-                observation["pixels"] = render_observation_image(path, self.manifold, self.demos.positions)
+                observation["pixels"] = render_observation_image(path, self.variant, self.demos.positions)
             else:
                 observation["pixels"] = {
-                    name: render_camera(path, self.manifold, self.demos.positions, name, self.image_size)
+                    name: render_camera(path, self.variant, self.demos.positions, name, self.image_size)
                     for name in self.cameras
                 }
         return observation
@@ -355,10 +355,10 @@ class LasaEnv(gym.Env):
             noise = self.np_random.normal(scale=self._noise_scale(), size=self.demos.dim)
             position = self.demos.positions[demo_index, 0] + noise
             norm = np.linalg.norm(position)
-            if self.manifold == "sphere" and 0 < norm < np.inf:
+            if self.variant == "sphere" and 0 < norm < np.inf:
                 position = position / norm
             else:  # a sphere start whose norm overflows is scaled first (`_unit`); the others are checked
-                position = _projected(position, self.manifold, f"The random start (start_noise={self.start_noise})")
+                position = _projected(position, self.variant, f"The random start (start_noise={self.start_noise})")
         # The path is kept in float32, the precision of the observations, so that pictures match the dataset's.
         self._path = [position.astype(np.float32)]
         return self._observation(), {"demo_index": demo_index}
@@ -371,16 +371,16 @@ class LasaEnv(gym.Env):
                 f"The episode ended (truncated) after its `episode_length` of {self.episode_length} steps, where "
                 "its success was decided: call `reset()` to start the next one."
             )
-        self._path.append(project_action(action, self.manifold, self.demos.dim).astype(np.float32))
+        self._path.append(project_action(action, self.variant, self.demos.dim).astype(np.float32))
 
         position = self._normalize(self._path[-1].astype(np.float64))
-        reward = -float(pointwise_distance(self._normalized_demos, position, self.manifold).min())
+        reward = -float(pointwise_distance(self._normalized_demos, position, self.variant).min())
         truncated = len(self._path) > self.episode_length
         info: dict[str, Any] = {"is_success": False}
         if truncated:
             rollout = self._normalize(np.stack(self._path).astype(np.float64))
             info["is_success"] = self.reached_goal(self._path[-1])
-            info["dtw_distance"] = min(dtw_distance(rollout, demo, self.manifold) for demo in self._normalized_demos)
+            info["dtw_distance"] = min(dtw_distance(rollout, demo, self.variant) for demo in self._normalized_demos)
         return self._observation(), reward, False, truncated, info
 
     def render(self) -> np.ndarray | None:
@@ -390,7 +390,7 @@ class LasaEnv(gym.Env):
             )
             return None
         path, demos, goal = np.stack(self._path), self.demos.positions, self.demos.goal
-        if self.manifold in POSE_MANIFOLDS:
-            view = functools.partial(planar_view, manifold=self.manifold)
+        if self.variant in POSE_VARIANTS:
+            view = functools.partial(planar_view, variant=self.variant)
             return render_scene(view(path), "euclidean", view(demos), view(goal))
-        return render_scene(path, self.manifold, demos, goal)
+        return render_scene(path, self.variant, demos, goal)

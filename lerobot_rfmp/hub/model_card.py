@@ -122,7 +122,7 @@ def _training_dataset(
         )
     if lasa is not None:
         dataset_lines.append(
-            f"- Made by `lerobot-rfmp-convert-lasa --shape {lasa[0]} --manifold {lasa[1]}` from the LASA handwriting "
+            f"- Made by `lerobot-rfmp-convert-lasa --shape {lasa[0]} --variant {lasa[1]}` from the LASA handwriting "
             "demonstrations (Khansari-Zadeh and Billard, 2011)."
         )
     return ["## Training dataset", "\n".join(dataset_lines)]
@@ -168,7 +168,7 @@ def _evaluation(eval_info: dict | None, eval_cli: str, repo_id: str) -> list[str
     return ["## Evaluation", _table(rows), f"Measured with:\n\n```bash\n{eval_cli}\n```"]
 
 
-def _how_to_use(config: RFMPConfig, repo_id: str, eval_cli: str, shape: str, manifold: str) -> list[str]:
+def _how_to_use(config: RFMPConfig, repo_id: str, eval_cli: str, shape: str, variant: str) -> list[str]:
     return [
         "## How to use",
         (
@@ -194,9 +194,9 @@ def _how_to_use(config: RFMPConfig, repo_id: str, eval_cli: str, shape: str, man
         "Train your own:",
         (
             "```bash\n"
-            f"lerobot-rfmp-convert-lasa --shape {shape} --manifold {manifold} --root data/lasa --no-images\n"
+            f"lerobot-rfmp-convert-lasa --shape {shape} --variant {variant} --root data/lasa --no-images\n"
             f"lerobot-train --policy.type=rfmp --policy.manifold={config.manifold} --dataset.repo_id=local/lasa_{shape.lower()}_"
-            f"{manifold} --dataset.root=data/lasa --policy.repo_id=${{HF_USER}}/<policy_repo_id> --output_dir=outputs/train/rfmp\n"
+            f"{variant} --dataset.root=data/lasa --policy.repo_id=${{HF_USER}}/<policy_repo_id> --output_dir=outputs/train/rfmp\n"
             "```"
         ),
         "## Citation",
@@ -239,9 +239,9 @@ def policy_model_card(
         model_name="rfmp",
         datasets=[dataset_repo_id] if dataset_repo_id else None,
     )
-    shape, manifold = lasa if lasa is not None else ("<shape>", config.manifold)
+    shape, variant = lasa if lasa is not None else ("<shape>", config.manifold)
     eval_cli = eval_command or (
-        f"lerobot-eval --policy.path={repo_id} --env.type=lasa --env.task={shape} --env.manifold={manifold} "
+        f"lerobot-eval --policy.path={repo_id} --env.type=lasa --env.task={shape} --env.variant={variant} "
         "--eval.n_episodes=7 --eval.batch_size=7 --policy.device=cpu --output_dir=outputs/eval/rfmp"
     )
     sections = [
@@ -251,7 +251,7 @@ def policy_model_card(
         *_training_dataset(dataset_repo_id, dataset_meta, tasks, cfg, lasa),
         *_training(config, cfg),
         *_evaluation(eval_info, eval_cli, repo_id),
-        *_how_to_use(config, repo_id, eval_cli, shape, manifold),
+        *_how_to_use(config, repo_id, eval_cli, shape, variant),
     ]
     if lasa is not None:
         sections.append(f"```bibtex\n{LASA_BIBTEX}\n```")

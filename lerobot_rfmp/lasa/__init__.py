@@ -1,16 +1,16 @@
 """The LASA handwriting demonstrations: loading, projection on S^2, orientations and poses, and rendering."""
 
 from lerobot_rfmp.lasa.data import (
-    ALL_MANIFOLDS,
+    ALL_VARIANTS,
     AVAILABLE_SHAPES,
     LASA_SHAPES,
-    MANIFOLD_SPECS,
-    MANIFOLDS,
     MULTI_L,
+    VARIANT_SPECS,
+    VARIANTS,
     LasaDemonstrations,
     load_demonstrations,
 )
-from lerobot_rfmp.lasa.poses import POSE_MANIFOLDS, POSE_SPEC
+from lerobot_rfmp.lasa.poses import POSE_SPEC, POSE_VARIANTS
 from lerobot_rfmp.lasa.rendering import render_observation_image, render_scene
 from lerobot_rfmp.lasa.sphere_projection import (
     SPHERE_SCALE,
@@ -20,15 +20,15 @@ from lerobot_rfmp.lasa.sphere_projection import (
 )
 
 __all__ = [
-    "ALL_MANIFOLDS",
+    "ALL_VARIANTS",
     "AVAILABLE_SHAPES",
     "LASA_SHAPES",
-    "MANIFOLDS",
-    "MANIFOLD_SPECS",
     "MULTI_L",
-    "POSE_MANIFOLDS",
     "POSE_SPEC",
+    "POSE_VARIANTS",
     "SPHERE_SCALE",
+    "VARIANTS",
+    "VARIANT_SPECS",
     "LasaDemonstrations",
     "load_demonstrations",
     "project_to_sphere",

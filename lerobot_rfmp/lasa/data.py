@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
-from lerobot_rfmp.lasa.poses import POSE_MANIFOLDS, POSE_SPEC, pose_demonstrations
+from lerobot_rfmp.lasa.poses import POSE_SPEC, POSE_VARIANTS, pose_demonstrations
 from lerobot_rfmp.lasa.sphere_projection import project_to_sphere, projection_centre
 
 _SUBSAMPLING = 5
@@ -37,13 +37,13 @@ MULTI_L = "Multi_L"
 """The bimodal set: LShape and its mirror image (x -> -x), 14 demonstrations sharing the goal at the origin."""
 
 AVAILABLE_SHAPES: tuple[str, ...] = (*LASA_SHAPES, MULTI_L)
-MANIFOLDS: tuple[str, ...] = ("euclidean", "sphere")
+VARIANTS: tuple[str, ...] = ("euclidean", "sphere")
 """The planar variants: positions on R^2 and on S^2 (they have observation images)."""
 
-ALL_MANIFOLDS: tuple[str, ...] = (*MANIFOLDS, *POSE_MANIFOLDS)
-"""Every variant: `MANIFOLDS` and the state-only "orientation" (S^3) and "pose" (R^3 x S^3 x R)."""
+ALL_VARIANTS: tuple[str, ...] = (*VARIANTS, *POSE_VARIANTS)
+"""Every variant: `VARIANTS` and the state-only "orientation" (S^3) and "pose" (R^3 x S^3 x R)."""
 
-MANIFOLD_SPECS: dict[str, str] = {
+VARIANT_SPECS: dict[str, str] = {
     "euclidean": "euclidean",
     "sphere": "sphere",
     "orientation": "sphere",
@@ -59,27 +59,27 @@ _TASK_TEMPLATES = {
 }
 
 
-def task_description(shape: str, manifold: str) -> str:
+def task_description(shape: str, variant: str) -> str:
     """The task string of a LASA dataset and environment, e.g. "Draw the LASA Sshape on the sphere"."""
-    return _TASK_TEMPLATES[manifold].format(shape=shape)
+    return _TASK_TEMPLATES[variant].format(shape=shape)
 
 
 def parse_task_description(task: str) -> tuple[str, str] | None:
-    """(shape, manifold) of a `task_description` string, or None for any other task."""
-    for manifold, template in _TASK_TEMPLATES.items():
+    """(shape, variant) of a `task_description` string, or None for any other task."""
+    for variant, template in _TASK_TEMPLATES.items():
         match = re.fullmatch(template.format(shape=r"(\S+)"), task)
         if match:
-            return match.group(1), manifold
+            return match.group(1), variant
     return None
 
 
 @dataclass(frozen=True, eq=False)
 class LasaDemonstrations:
-    """The demonstrations of one LASA shape on one manifold.
+    """The demonstrations of one LASA shape on one variant.
 
     Args:
         shape: One of `AVAILABLE_SHAPES`.
-        manifold: "euclidean" (planar positions in millimetres), "sphere" (unit vectors of S^2, see
+        variant: "euclidean" (planar positions in millimetres), "sphere" (unit vectors of S^2, see
             `lerobot_rfmp.lasa.sphere_projection`), "orientation" (unit quaternions (w, x, y, z) of S^3) or "pose"
             ([x, y, z, qw, qx, qy, qz, gripper] on R^3 x S^3 x R), see `lerobot_rfmp.lasa.poses`.
         positions: (n_demos, 200, D) float64 points of the manifold ("positions" also for orientations and poses),
@@ -90,7 +90,7 @@ class LasaDemonstrations:
     """
 
     shape: str
-    manifold: str
+    variant: str
     positions: np.ndarray
     fps: int
     goal: np.ndarray
@@ -98,7 +98,7 @@ class LasaDemonstrations:
     @property
     def task(self) -> str:
         """The task string of the dataset and the environment (see `task_description`)."""
-        return task_description(self.shape, self.manifold)
+        return task_description(self.shape, self.variant)
 
     @property
     def n_demos(self) -> int:
@@ -110,8 +110,8 @@ class LasaDemonstrations:
 
     @property
     def spec(self) -> str:
-        """The policy manifold spec of the states and actions (see `MANIFOLD_SPECS`)."""
-        return MANIFOLD_SPECS[self.manifold]
+        """The policy manifold spec of the states and actions (see `VARIANT_SPECS`)."""
+        return VARIANT_SPECS[self.variant]
 
 
 def _read_mat(shape: str) -> tuple[np.ndarray, float]:
@@ -129,28 +129,28 @@ def _check_choice(kind: str, value: str, choices: tuple[str, ...]) -> None:
 
 
 @functools.cache
-def load_demonstrations(shape: str, manifold: str) -> LasaDemonstrations:
-    """Load the demonstrations of `shape` (one of `AVAILABLE_SHAPES`) on `manifold` (one of `ALL_MANIFOLDS`).
+def load_demonstrations(shape: str, variant: str) -> LasaDemonstrations:
+    """Load the demonstrations of `shape` (one of `AVAILABLE_SHAPES`) on `variant` (one of `ALL_VARIANTS`).
 
     Raises:
-        ValueError: if the shape or the manifold is unknown.
+        ValueError: if the shape or the variant is unknown.
     """
     _check_choice("shape", shape, AVAILABLE_SHAPES)
-    _check_choice("manifold", manifold, ALL_MANIFOLDS)
+    _check_choice("variant", variant, ALL_VARIANTS)
     if shape == MULTI_L:
         positions, dt = _read_mat("LShape")
         positions = np.concatenate([positions, positions * np.array([-1.0, 1.0])])
     else:
         positions, dt = _read_mat(shape)
     goal = positions[0, -1]
-    if manifold == "sphere":
+    if variant == "sphere":
         centre = projection_centre(positions)
         positions, goal = project_to_sphere(positions, centre), project_to_sphere(goal, centre)
-    elif manifold in POSE_MANIFOLDS:
-        positions = pose_demonstrations(positions, manifold)
+    elif variant in POSE_VARIANTS:
+        positions = pose_demonstrations(positions, variant)
         goal = positions[0, -1].copy()
     positions.flags.writeable = False
     goal.flags.writeable = False
     return LasaDemonstrations(
-        shape=shape, manifold=manifold, positions=positions, fps=round(1.0 / (_SUBSAMPLING * dt)), goal=goal
+        shape=shape, variant=variant, positions=positions, fps=round(1.0 / (_SUBSAMPLING * dt)), goal=goal
     )

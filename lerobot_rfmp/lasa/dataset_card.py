@@ -1,6 +1,6 @@
 """The Hub dataset card of a converted LASA dataset, with the data's source, licence and citation."""
 
-from lerobot_rfmp.lasa.poses import GRIPPER_CLOSING_RADIUS, ORIENTATION_RADIUS, POSE_MANIFOLDS, POSE_SPEC
+from lerobot_rfmp.lasa.poses import GRIPPER_CLOSING_RADIUS, ORIENTATION_RADIUS, POSE_SPEC, POSE_VARIANTS
 from lerobot_rfmp.lasa.sphere_projection import SPHERE_SCALE
 
 LASA_BIBTEX = """@article{khansarizadeh2011seds,
@@ -28,7 +28,7 @@ LASA_LICENSE_NOTE = (
 # Dataset card.
 
 
-def lasa_dataset_card_kwargs(shape: str, manifold: str, fps: int, images: bool) -> dict[str, str]:
+def lasa_dataset_card_kwargs(shape: str, variant: str, fps: int, images: bool) -> dict[str, str]:
     """The card text of a converted LASA dataset, as keyword arguments of `LeRobotDataset.push_to_hub`.
 
     They fill LeRobot's dataset card template (description, homepage, licence, citation); LeRobot adds the
@@ -41,17 +41,17 @@ def lasa_dataset_card_kwargs(shape: str, manifold: str, fps: int, images: bool) 
         "the planar path (x, y) lifted by a height z proportional to the path length still to go; the hemisphere is "
         "continuous along each episode (consecutive dot products > 0)"
     )
-    if manifold == "euclidean":
+    if variant == "euclidean":
         geometry = (
             "`observation.state` and `action` are planar positions (x, y) in millimetres, float32; the "
             "demonstrations end at the origin."
         )
-    elif manifold == "orientation":
+    elif variant == "orientation":
         geometry = (
             "`observation.state` and `action` are unit quaternions (qw, qx, qy, qz), scalar first, float32 "
             f"(policy manifold `sphere`): {orientation_text}. All demonstrations end at q_goal."
         )
-    elif manifold == "pose":
+    elif variant == "pose":
         geometry = (
             "`observation.state` and `action` are poses [x, y, z, qw, qx, qy, qz, gripper], float32 (policy "
             f"manifold `{POSE_SPEC}`): the lifted position P in millimetres, the unit quaternion "
@@ -67,7 +67,7 @@ def lasa_dataset_card_kwargs(shape: str, manifold: str, fps: int, images: bool) 
             "points of all demonstrations of the shape; the inverse, on the upper hemisphere, is "
             "x = m + (p_x, p_y) / (s p_z)."
         )
-    state_only = manifold in POSE_MANIFOLDS
+    state_only = variant in POSE_VARIANTS
     if images:
         image_text = "`observation.image` is a 48x48 drawing of the path so far (grayscale in three channels, PNG)."
     else:
@@ -77,9 +77,9 @@ def lasa_dataset_card_kwargs(shape: str, manifold: str, fps: int, images: bool) 
     description = "\n\n".join(
         [
             (
-                f"The LASA handwriting demonstrations of the shape **{shape}** on the **{manifold}** manifold, converted "
+                f"The LASA handwriting demonstrations of the shape **{shape}** on the **{variant}** variant, converted "
                 f"for the Riemannian Flow Matching Policy (`lerobot-rfmp`) with `lerobot-rfmp-convert-lasa --shape {shape} "
-                f"--manifold {manifold}{'' if images or state_only else ' --no-images'}`."
+                f"--variant {variant}{'' if images or state_only else ' --no-images'}`."
             ),
             f"One episode per demonstration, 200 frames each at {fps} FPS (every 5th point of the 1000 recorded, "
             "the last one included). " + geometry + " The action of frame k is the position of frame k + 1 (the "

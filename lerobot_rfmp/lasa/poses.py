@@ -50,7 +50,7 @@ ORIENTATION_RADIUS = 1.0
 GRIPPER_CLOSING_RADIUS = 0.15
 """The gripper closes within this fraction of the largest distance to the goal."""
 
-POSE_MANIFOLDS: tuple[str, ...] = ("orientation", "pose")
+POSE_VARIANTS: tuple[str, ...] = ("orientation", "pose")
 """The LASA variants built here."""
 
 POSE_SPEC = "euclidean:3,sphere:4,euclidean:1"
@@ -85,26 +85,26 @@ def gripper(lifted: np.ndarray) -> np.ndarray:
     return u * u * (3.0 - 2.0 * u)
 
 
-def pose_demonstrations(planar: np.ndarray, manifold: str) -> np.ndarray:
+def pose_demonstrations(planar: np.ndarray, variant: str) -> np.ndarray:
     """The demonstrations (n_demos, T, 4) on "orientation" or (n_demos, T, 8) on "pose" of planar demonstrations
     (n_demos, T, 2) in millimetres that end at the origin."""
-    if manifold not in POSE_MANIFOLDS:
-        raise ValueError(f"`manifold` must be one of {POSE_MANIFOLDS}. Got {manifold!r}.")
+    if variant not in POSE_VARIANTS:
+        raise ValueError(f"`variant` must be one of {POSE_VARIANTS}. Got {variant!r}.")
     lifted = lift(np.asarray(planar, dtype=np.float64))
-    if manifold == "orientation":
+    if variant == "orientation":
         return orientations(lifted)
     return np.concatenate([lifted, orientations(lifted), gripper(lifted)], axis=-1)
 
 
-def planar_view(points: np.ndarray, manifold: str) -> np.ndarray:
+def planar_view(points: np.ndarray, variant: str) -> np.ndarray:
     """Planar coordinates (..., 2) that draw points (..., D) of "orientation" or "pose" as a LASA shape.
 
     On "pose": (x, y) of the position, millimetres. On "orientation": the first two coordinates of
     log(conj(Q_GOAL) q), which is v_k of step 2 (the shape, scaled to radians), for any q (sign-invariant).
     """
     points = np.asarray(points, dtype=np.float64)
-    if manifold == "pose":
+    if variant == "pose":
         return points[..., :2]
-    if manifold == "orientation":
+    if variant == "orientation":
         return quaternion_log(quaternion_multiply(quaternion_conjugate(Q_GOAL), points))[..., :2]
-    raise ValueError(f"`manifold` must be one of {POSE_MANIFOLDS}. Got {manifold!r}.")
+    raise ValueError(f"`variant` must be one of {POSE_VARIANTS}. Got {variant!r}.")

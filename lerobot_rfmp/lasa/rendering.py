@@ -60,13 +60,13 @@ def check_camera_names(cameras: tuple[str, ...] | list[str], image_size: int) ->
         raise ValueError(f"`cameras` must name distinct cameras among {CAMERAS}. Got {list(cameras)}.")
 
 
-def _screen_coordinates(points: np.ndarray, manifold: str, demos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _screen_coordinates(points: np.ndarray, variant: str, demos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Normalized screen coordinates (n, 2) in [-1, 1] (y up) of points (n, D), and whether each one is visible."""
-    if manifold == "euclidean":
+    if variant == "euclidean":
         low, high = demos.reshape(-1, 2).min(axis=0), demos.reshape(-1, 2).max(axis=0)
         half_extent = (high - low).max() / 2 * (1 + _MARGIN)
         return (points - (low + high) / 2) / half_extent, np.ones(len(points), dtype=bool)
-    if manifold == "sphere":
+    if variant == "sphere":
         forward = demos.reshape(-1, 3).mean(axis=0)
         forward /= np.linalg.norm(forward)
         # The demonstrations are centred near the north pole, so the plane's y axis is never parallel to the view.
@@ -74,18 +74,18 @@ def _screen_coordinates(points: np.ndarray, manifold: str, demos: np.ndarray) ->
         up /= np.linalg.norm(up)
         right = np.cross(up, forward)
         return _SPHERE_FILL * points @ np.stack([right, up], axis=1), points @ forward > 0
-    raise ValueError(f"Unknown manifold {manifold!r}. Valid names: euclidean, sphere.")
+    raise ValueError(f"Unknown variant {variant!r}. Valid names: euclidean, sphere.")
 
 
-def _pixels(points: np.ndarray, manifold: str, demos: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+def _pixels(points: np.ndarray, variant: str, demos: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
     """Pixel coordinates (n, 2) of points (n, D) in a (size, size) picture, and whether each one is visible."""
-    screen, visible = _screen_coordinates(points, manifold, demos)
+    screen, visible = _screen_coordinates(points, variant, demos)
     return np.stack([(screen[:, 0] + 1) / 2 * size, (1 - screen[:, 1]) / 2 * size], axis=1), visible
 
 
-def _visible_polylines(points: np.ndarray, manifold: str, demos: np.ndarray, size: int) -> list[list[float]]:
+def _visible_polylines(points: np.ndarray, variant: str, demos: np.ndarray, size: int) -> list[list[float]]:
     """The runs of two or more consecutive visible points of a path, as flat pixel lists for `ImageDraw.line`."""
-    pixels, visible = _pixels(points, manifold, demos, size)
+    pixels, visible = _pixels(points, variant, demos, size)
     breaks = np.flatnonzero(np.diff(visible.astype(np.int8))) + 1
     runs = zip(np.split(pixels, breaks), np.split(visible, breaks))
     return [run.ravel().tolist() for run, shown in runs if len(run) > 1 and shown[0]]
@@ -110,37 +110,37 @@ def _shaded_sphere(size: int, centre: np.ndarray, zoom: float) -> np.ndarray:
     return np.where(inside, 110 + 120 * lambert, _PAPER).astype(np.uint8)
 
 
-def _canvas(manifold: str, size: int, mode: str) -> Image.Image:
-    if manifold == "sphere":
+def _canvas(variant: str, size: int, mode: str) -> Image.Image:
+    if variant == "sphere":
         return Image.fromarray(_sphere_shading(size)).convert(mode)
     return Image.new(mode, (size, size), _PAPER if mode == "L" else (_PAPER,) * 3)
 
 
-def render_observation_image(path: np.ndarray, manifold: str, demos: np.ndarray) -> np.ndarray:
+def render_observation_image(path: np.ndarray, variant: str, demos: np.ndarray) -> np.ndarray:
     """The policy's picture of the drawing so far: a 48x48 grayscale image as (48, 48, 3) uint8, channels equal.
 
     Args:
         path: (k, D) positions visited so far, the current one included. With fewer than two points nothing is drawn
             yet: the picture is blank on R^2 and an empty shaded sphere on S^2.
-        manifold: "euclidean" (D = 2) or "sphere" (D = 3).
+        variant: "euclidean" (D = 2) or "sphere" (D = 3).
         demos: (n_demos, T, D) demonstrations of the dataset; they fix the camera and are not drawn.
     """
     size = OBSERVATION_SIZE * _OBS_SUPERSAMPLING
-    canvas = _canvas(manifold, size, "L")
+    canvas = _canvas(variant, size, "L")
     draw = ImageDraw.Draw(canvas)
-    for line in _visible_polylines(np.asarray(path, dtype=np.float64), manifold, demos, size):
+    for line in _visible_polylines(np.asarray(path, dtype=np.float64), variant, demos, size):
         draw.line(line, fill=_INK, width=_OBS_LINE_WIDTH * _OBS_SUPERSAMPLING)
     gray = np.asarray(canvas.resize((OBSERVATION_SIZE, OBSERVATION_SIZE), Image.Resampling.BOX))
     return np.repeat(gray[:, :, None], 3, axis=2)
 
 
-def render_camera(path: np.ndarray, manifold: str, demos: np.ndarray, camera: str, size: int) -> np.ndarray:
+def render_camera(path: np.ndarray, variant: str, demos: np.ndarray, camera: str, size: int) -> np.ndarray:
     """A (size, size, 3) uint8 RGB camera picture of the drawing so far: the path in ink, the current point marked,
     on graph paper (the plane) or on the shaded sphere.
 
     Args:
         path: (k, D) positions visited so far, k >= 1, the current one last.
-        manifold: "euclidean" (D = 2) or "sphere" (D = 3).
+        variant: "euclidean" (D = 2) or "sphere" (D = 3).
         demos: (n_demos, T, D) demonstrations of the dataset; they fix the cameras and are not drawn.
         camera: "full" (the whole drawing, as `render_observation_image` frames it) or "wrist" (`WRIST_ZOOM` times
             closer, centred on the current point).
@@ -149,7 +149,7 @@ def render_camera(path: np.ndarray, manifold: str, demos: np.ndarray, camera: st
     if camera not in CAMERAS:
         raise ValueError(f"Unknown camera {camera!r}. Valid names: {', '.join(CAMERAS)}.")
     path = np.asarray(path, dtype=np.float64)
-    screen, visible = _screen_coordinates(path, manifold, demos)
+    screen, visible = _screen_coordinates(path, variant, demos)
     centre, zoom = (screen[-1], WRIST_ZOOM) if camera == "wrist" else (np.zeros(2), 1.0)
     scale = size * _CAMERA_SUPERSAMPLING
     pixels = np.stack(
@@ -158,7 +158,7 @@ def render_camera(path: np.ndarray, manifold: str, demos: np.ndarray, camera: st
     )
     # The line keeps the observation's width relative to the picture: 2 pixels in 48.
     width = max(1, round(_OBS_LINE_WIDTH * scale / OBSERVATION_SIZE))
-    if manifold == "sphere":
+    if variant == "sphere":
         canvas = Image.fromarray(_shaded_sphere(scale, centre, zoom)).convert("RGB")
         draw = ImageDraw.Draw(canvas)
     else:
@@ -180,31 +180,31 @@ def render_camera(path: np.ndarray, manifold: str, demos: np.ndarray, camera: st
 
 
 def render_scene(
-    path: np.ndarray, manifold: str, demos: np.ndarray, goal: np.ndarray, size: int = SCENE_SIZE
+    path: np.ndarray, variant: str, demos: np.ndarray, goal: np.ndarray, size: int = SCENE_SIZE
 ) -> np.ndarray:
     """A (size, size, 3) uint8 picture for videos: the demonstrations in thin grey, the path so far as a blue line,
     its current (last) point as a red dot and the goal as a dark ring, in the same camera as the observation.
 
     Args:
         path: (k, D) positions visited so far, k >= 1.
-        manifold: "euclidean" (D = 2) or "sphere" (D = 3).
+        variant: "euclidean" (D = 2) or "sphere" (D = 3).
         demos: (n_demos, T, D) demonstrations of the dataset.
         goal: (D,) shared end point of the demonstrations.
         size: Side of the picture in pixels.
     """
     scale = _SCENE_SUPERSAMPLING
-    canvas = _canvas(manifold, size * scale, "RGB")
+    canvas = _canvas(variant, size * scale, "RGB")
     draw = ImageDraw.Draw(canvas)
     for demo in demos:
-        for line in _visible_polylines(demo, manifold, demos, size * scale):
+        for line in _visible_polylines(demo, variant, demos, size * scale):
             draw.line(line, fill=_DEMO_COLOUR, width=scale)
     path = np.asarray(path, dtype=np.float64)
-    for line in _visible_polylines(path, manifold, demos, size * scale):
+    for line in _visible_polylines(path, variant, demos, size * scale):
         draw.line(line, fill=_ROLLOUT_COLOUR, width=3 * scale, joint="curve")
     radius = 5 * scale
     markers = np.stack([goal, path[-1]])
     for (x, y), visible, fill, outline in zip(
-        *_pixels(markers, manifold, demos, size * scale), (None, _CURRENT_COLOUR), (_GOAL_COLOUR, None)
+        *_pixels(markers, variant, demos, size * scale), (None, _CURRENT_COLOUR), (_GOAL_COLOUR, None)
     ):
         if visible:
             draw.ellipse((x - radius, y - radius, x + radius, y + radius), fill=fill, outline=outline, width=scale)

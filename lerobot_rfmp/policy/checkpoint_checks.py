@@ -131,7 +131,7 @@ def check_features_as_trained(config: RFMPConfig, directory: Path) -> None:
                 f"The checkpoint {directory} was trained with '{key}' of shape {tuple(feature['shape'])} on the "
                 f"manifold '{saved.get('manifold')}' (its config.json), but the environment or dataset it is used "
                 f"with gives {tuple(features[key].shape)}: use it where its features are (for the LASA environment, "
-                "the --env.manifold it was trained on)."
+                "the --env.variant it was trained on)."
             )
 
 

@@ -16,9 +16,9 @@ class LasaRobotConfig(RobotConfig):
 
     Args:
         shape: The LASA shape, one of `lerobot_rfmp.lasa.AVAILABLE_SHAPES` (e.g. "Sshape", "WShape", "Multi_L").
-        manifold: "euclidean" (positions in millimetres on R^2), "sphere" (unit vectors of S^2), "orientation"
+        variant: "euclidean" (positions in millimetres on R^2), "sphere" (unit vectors of S^2), "orientation"
             (unit quaternions (qw, qx, qy, qz) of S^3) or "pose" ([x, y, z, qw, qx, qy, qz, gripper]), as in the
-            datasets of `lerobot-rfmp-convert-lasa --manifold`.
+            datasets of `lerobot-rfmp-convert-lasa --variant`.
         start: "demo" starts from the start of demonstration `seed % n_demos`; "random" from a random
             demonstration's start plus Gaussian noise of `start_noise` (both drawn from `seed`), as the LASA
             environment's `reset(seed=seed)` does.
@@ -28,7 +28,7 @@ class LasaRobotConfig(RobotConfig):
     """
 
     shape: str = "Sshape"
-    manifold: str = "euclidean"
+    variant: str = "euclidean"
     start: str = "demo"
     seed: int = 0
     start_noise: float = 0.05
@@ -41,4 +41,4 @@ class LasaRobotConfig(RobotConfig):
             if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
                 raise ValueError(f"`seed` must be a non-negative integer. Got {self.seed!r}.")
             check_settings({"start_noise": self.start_noise})
-            load_demonstrations(self.shape, self.manifold)  # a ValueError names the valid shapes and manifolds
+            load_demonstrations(self.shape, self.variant)  # a ValueError names the valid shapes and variants

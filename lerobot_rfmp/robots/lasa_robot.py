@@ -23,11 +23,11 @@ from lerobot_rfmp.robots.configuration_lasa_robot import LasaRobotConfig
 
 
 def lasa_environment(config: LasaRobotConfig) -> LasaEnv:
-    """The LASA environment of the robot's shape, manifold and starts: where the robot starts
+    """The LASA environment of the robot's shape, variant and starts: where the robot starts
     (`reset(seed=config.seed)`), its demonstrations and its success test (`reached_goal`)."""
     return LasaEnv(
         shape=config.shape,
-        manifold=config.manifold,
+        variant=config.variant,
         start=config.start,
         start_noise=config.start_noise,
         render_mode=None,
@@ -44,7 +44,7 @@ class LasaRobot(Robot):
         super().__init__(config)
         self.config = config
         self._env = lasa_environment(config)
-        names = dataset_features(config.manifold, images=False)[OBS_STATE]["names"]
+        names = dataset_features(config.variant, images=False)[OBS_STATE]["names"]
         self._keys = [f"{name}.pos" for name in names]
         self._position: np.ndarray | None = None
         self.demo_index: int | None = None
@@ -96,7 +96,7 @@ class LasaRobot(Robot):
             values = [float(action[key]) for key in self._keys]
         except (TypeError, ValueError) as error:
             raise ValueError(f"The action's values must be real numbers. Got {action}.") from error
-        position = project_action(values, self.config.manifold, len(self._keys))
+        position = project_action(values, self.config.variant, len(self._keys))
         # Kept in float32, the precision of the datasets and of the environment's observations.
         self._position = position.astype(np.float32)
         return {key: float(value) for key, value in zip(self._keys, self._position, strict=True)}

@@ -11,15 +11,15 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_rfmp.datasets import convert_lasa as convert_module
 from lerobot_rfmp.datasets.convert_lasa import convert_lasa, main
-from lerobot_rfmp.lasa import MANIFOLDS, load_demonstrations, render_observation_image
+from lerobot_rfmp.lasa import VARIANTS, load_demonstrations, render_observation_image
 from lerobot_rfmp.lasa.rendering import render_camera
 from lerobot_rfmp.policy.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.policy.feature_manifolds import commanded_feature, feature_manifold
 
 
-@pytest.fixture(scope="module", params=MANIFOLDS)
+@pytest.fixture(scope="module", params=VARIANTS)
 def converted_sshape(request, tmp_path_factory):
-    """(manifold, root) of the Sshape converted on each manifold; the euclidean root exists empty beforehand."""
+    """(variant, root) of the Sshape converted on each variant; the euclidean root exists empty beforehand."""
     root = tmp_path_factory.mktemp("lasa") / f"sshape_{request.param}"
     if request.param == "euclidean":
         root.mkdir()
@@ -28,16 +28,16 @@ def converted_sshape(request, tmp_path_factory):
 
 
 def test_dataset_contents(converted_sshape):
-    manifold, root = converted_sshape
-    dataset = LeRobotDataset(f"local/lasa_sshape_{manifold}", root=root)
-    demos = load_demonstrations("Sshape", manifold)
+    variant, root = converted_sshape
+    dataset = LeRobotDataset(f"local/lasa_sshape_{variant}", root=root)
+    demos = load_demonstrations("Sshape", variant)
     dim = demos.dim
     assert dataset.meta.info.codebase_version == "v3.0"
     assert dataset.num_episodes == 7 and dataset.num_frames == 7 * 200
     assert dataset.fps == demos.fps
     assert dataset.meta.features["observation.state"]["names"] == (["x", "y"] if dim == 2 else ["x", "y", "z"])
     assert dataset.meta.features["observation.image"]["dtype"] == "image"
-    assert feature_manifold(dataset.meta, "observation.state") == feature_manifold(dataset.meta, "action") == manifold
+    assert feature_manifold(dataset.meta, "observation.state") == feature_manifold(dataset.meta, "action") == variant
     assert not list(root.parent.glob(".sshape*")), "the temporary directory is removed"
     # The action is the next state, and says so: a policy built from the dataset starts from the state.
     assert commanded_feature(dataset.meta) == "observation.state"
@@ -52,18 +52,18 @@ def test_dataset_contents(converted_sshape):
     np.testing.assert_array_equal(states, demos.positions.astype(np.float32))
     np.testing.assert_array_equal(actions[:, :-1], states[:, 1:])
     np.testing.assert_array_equal(actions[:, -1], states[:, -1])
-    if manifold == "sphere":
+    if variant == "sphere":
         np.testing.assert_allclose(np.linalg.norm(states, axis=-1), 1.0, atol=1e-6)
         np.testing.assert_allclose(states[:, -1], np.broadcast_to(states[0, -1], (7, 3)), atol=1e-6)
 
     for index in (0, 1, 200 * 3 + 120):
         frame = dataset[index]
         episode, k = divmod(index, 200)
-        assert frame["task"] == f"Draw the LASA Sshape on the {'plane' if manifold == 'euclidean' else 'sphere'}"
+        assert frame["task"] == f"Draw the LASA Sshape on the {'plane' if variant == 'euclidean' else 'sphere'}"
         assert frame["observation.image"].shape == (3, 48, 48)
         image = (frame["observation.image"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
         np.testing.assert_array_equal(
-            image, render_observation_image(states[episode, : k + 1], manifold, demos.positions)
+            image, render_observation_image(states[episode, : k + 1], variant, demos.positions)
         )
 
 
@@ -72,12 +72,12 @@ def test_help_lists_the_shapes(capsys):
         main(["--help"])
     assert exit_info.value.code == 0
     out = capsys.readouterr().out
-    assert "Sshape" in out and "Multi_L" in out and "--manifold" in out
+    assert "Sshape" in out and "Multi_L" in out and "--variant" in out
 
 
 def test_unknown_shape_is_a_clear_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
-        main(["--shape", "Circle", "--manifold", "sphere", "--root", str(tmp_path / "out")])
+        main(["--shape", "Circle", "--variant", "sphere", "--root", str(tmp_path / "out")])
     assert exit_info.value.code != 0
     err = capsys.readouterr().err
     assert "invalid choice: 'Circle'" in err and "Traceback" not in err
@@ -91,7 +91,7 @@ def test_non_empty_root_is_a_clear_error(tmp_path, capsys):
     root.mkdir()
     (root / "keep.txt").write_text("mine")
     with pytest.raises(SystemExit) as exit_info:
-        main(["--shape", "Sshape", "--manifold", "euclidean", "--root", str(root)])
+        main(["--shape", "Sshape", "--variant", "euclidean", "--root", str(root)])
     assert exit_info.value.code != 0
     assert "already exists" in capsys.readouterr().err
     assert [path.name for path in root.iterdir()] == ["keep.txt"]
@@ -108,7 +108,7 @@ def test_non_empty_root_is_a_clear_error(tmp_path, capsys):
 def test_roots_that_cannot_be_written_are_clear_errors(tmp_path, capsys, make_root, message):
     root = make_root(tmp_path)
     with pytest.raises(SystemExit) as exit_info:
-        main(["--shape", "Sshape", "--manifold", "euclidean", "--root", str(root), "--no-images"])
+        main(["--shape", "Sshape", "--variant", "euclidean", "--root", str(root), "--no-images"])
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
@@ -168,7 +168,7 @@ def test_cameras_replace_the_picture_with_rgb_views_of_the_chosen_size(tmp_path)
 )
 def test_bad_camera_arguments_are_named_before_converting(tmp_path, capsys, arguments, message):
     with pytest.raises(SystemExit):
-        main(["--shape", "Sshape", "--manifold", "sphere", "--root", str(tmp_path / "out"), *arguments])
+        main(["--shape", "Sshape", "--variant", "sphere", "--root", str(tmp_path / "out"), *arguments])
     assert message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 

@@ -9,7 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from lerobot_rfmp.envs import LASA_GYM_ID, LasaEnv, LasaEnvConfig
-from lerobot_rfmp.lasa import MANIFOLDS, load_demonstrations, render_observation_image
+from lerobot_rfmp.lasa import VARIANTS, load_demonstrations, render_observation_image
 from lerobot_rfmp.lasa.rendering import render_camera
 
 
@@ -23,30 +23,30 @@ def replay(env: LasaEnv, demo: np.ndarray, n_steps: int):
 
 @pytest.mark.filterwarnings("ignore:.*Box .* space")  # the planar spaces are unbounded on purpose
 @pytest.mark.parametrize("obs_type", ["state", "pixels_agent_pos"])
-@pytest.mark.parametrize("manifold", MANIFOLDS)
-def test_check_env(manifold, obs_type):
-    env = gym.make(LASA_GYM_ID, manifold=manifold, obs_type=obs_type, start="random")
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_check_env(variant, obs_type):
+    env = gym.make(LASA_GYM_ID, variant=variant, obs_type=obs_type, start="random")
     check_env(env.unwrapped, skip_render_check=False)
 
 
-@pytest.mark.parametrize("manifold", MANIFOLDS)
-def test_spaces_and_observations(manifold):
-    env = LasaEnv(manifold=manifold, obs_type="pixels_agent_pos")
-    dim = 2 if manifold == "euclidean" else 3
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_spaces_and_observations(variant):
+    env = LasaEnv(variant=variant, obs_type="pixels_agent_pos")
+    dim = 2 if variant == "euclidean" else 3
     assert env.action_space.shape == (dim,) and env.action_space.dtype == np.float32
     assert env.observation_space["agent_pos"].dtype == np.float32
     observation, _ = env.reset(seed=0)
     assert observation["agent_pos"].shape == (dim,) and observation["agent_pos"].dtype == np.float32
     assert observation["pixels"].shape == (48, 48, 3) and observation["pixels"].dtype == np.uint8
     assert env.task == "Sshape"
-    assert env.task_description == load_demonstrations("Sshape", manifold).task
-    assert env.metadata["render_fps"] == load_demonstrations("Sshape", manifold).fps
+    assert env.task_description == load_demonstrations("Sshape", variant).task
+    assert env.metadata["render_fps"] == load_demonstrations("Sshape", variant).fps
 
 
 @pytest.mark.parametrize("start", ["demo", "random"])
 def test_same_seed_same_rollout(start):
     def rollout():
-        env = LasaEnv(manifold="sphere", start=start)
+        env = LasaEnv(variant="sphere", start=start)
         observation, _ = env.reset(seed=11)
         path = [observation["agent_pos"]]
         for k in range(5):
@@ -62,7 +62,7 @@ def test_random_starts_are_near_the_demonstration_starts():
     samples = np.stack([env.reset(seed=seed)[0]["agent_pos"] for seed in range(20)])
     distances = np.linalg.norm(samples[:, None] - starts[None], axis=-1).min(axis=1)
     assert 0 < distances.max() < 15  # mm; the noise is 5% of the 64 mm extent per axis
-    sphere = LasaEnv(manifold="sphere", start="random")
+    sphere = LasaEnv(variant="sphere", start="random")
     np.testing.assert_allclose(np.linalg.norm(sphere.reset(seed=0)[0]["agent_pos"]), 1.0, atol=1e-6)
 
 
@@ -76,10 +76,10 @@ def test_demo_starts_follow_the_seed_then_cycle():
     np.testing.assert_array_equal(observation["agent_pos"], starts[4])
 
 
-@pytest.mark.parametrize("manifold", MANIFOLDS)
-def test_success_only_at_the_last_step_and_at_the_goal(manifold):
-    env = gym.make(LASA_GYM_ID, manifold=manifold)
-    demo = load_demonstrations("Sshape", manifold).positions[0]
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_success_only_at_the_last_step_and_at_the_goal(variant):
+    env = gym.make(LASA_GYM_ID, variant=variant)
+    demo = load_demonstrations("Sshape", variant).positions[0]
     env.reset(seed=0)
     results = replay(env, demo, 250)
     assert [info["is_success"] for *_, info in results] == [False] * 249 + [True]
@@ -121,15 +121,15 @@ def test_step_before_reset_and_after_the_episode_end_is_refused():
 
 
 @pytest.mark.parametrize(
-    ("manifold", "start_noise"), [("euclidean", 1e37), ("sphere", 1e308), ("pose", 1e37), ("euclidean", 1e300)]
+    ("variant", "start_noise"), [("euclidean", 1e37), ("sphere", 1e308), ("pose", 1e37), ("euclidean", 1e300)]
 )
-def test_a_start_noise_whose_starts_overflow_is_refused(manifold, start_noise):
+def test_a_start_noise_whose_starts_overflow_is_refused(variant, start_noise):
     with pytest.raises(ValueError, match=re.escape(f"`start_noise` {start_noise} times the demonstrations' extent")):
-        LasaEnv(manifold=manifold, start="random", start_noise=start_noise)
+        LasaEnv(variant=variant, start="random", start_noise=start_noise)
 
 
 def test_huge_start_noise_on_the_sphere_gives_starts_on_the_sphere():
-    env = LasaEnv(manifold="sphere", start="random", start_noise=1e160)
+    env = LasaEnv(variant="sphere", start="random", start_noise=1e160)
     for seed in range(5):
         observation, _ = env.reset(seed=seed)
         assert abs(np.linalg.norm(observation["agent_pos"]) - 1) < 1e-6
@@ -144,14 +144,14 @@ def test_lerobot_eval_without_episodes_is_refused_naming_the_flag(monkeypatch):
 
 
 def test_sphere_actions_are_projected():
-    env = LasaEnv(manifold="sphere")
+    env = LasaEnv(variant="sphere")
     env.reset(seed=0)
     observation, *_ = env.step(np.array([0.0, 3.0, 4.0], dtype=np.float32))
     np.testing.assert_allclose(observation["agent_pos"], [0.0, 0.6, 0.8], atol=1e-7)
 
 
 @pytest.mark.parametrize(
-    ("manifold", "action", "message"),
+    ("variant", "action", "message"),
     [
         ("euclidean", [np.nan, 0.0], "finite"),
         ("euclidean", [np.inf, 0.0], "finite"),
@@ -160,15 +160,15 @@ def test_sphere_actions_are_projected():
         ("sphere", [0.0, 0.0, 0.0], "nonzero"),
     ],
 )
-def test_invalid_actions(manifold, action, message):
-    env = LasaEnv(manifold=manifold)
+def test_invalid_actions(variant, action, message):
+    env = LasaEnv(variant=variant)
     env.reset(seed=0)
     with pytest.raises(ValueError, match=message):
         env.step(np.array(action, dtype=np.float32))
 
 
 def test_actions_beyond_float32_are_refused_on_the_plane():
-    env = LasaEnv(manifold="euclidean")
+    env = LasaEnv(variant="euclidean")
     env.reset(seed=0)
     with pytest.raises(ValueError, match="float32 range"):
         env.step(np.array([1e39, 0.0]))
@@ -178,7 +178,7 @@ def test_actions_beyond_float32_are_refused_on_the_plane():
 
 @pytest.mark.parametrize("scale", [1e200, 1e-300])
 def test_huge_and_tiny_actions_land_on_the_sphere(scale):
-    env = LasaEnv(manifold="sphere")
+    env = LasaEnv(variant="sphere")
     env.reset(seed=0)
     observation, *_ = env.step(np.array([0.0, 0.6, 0.8]) * scale)
     np.testing.assert_allclose(observation["agent_pos"], [0.0, 0.6, 0.8], atol=1e-7)
@@ -217,20 +217,20 @@ def test_settings_of_the_wrong_type_are_named_at_construction(setting, message):
         LasaEnvConfig(**setting)
 
 
-@pytest.mark.parametrize("manifold", MANIFOLDS)
-def test_pixels_match_the_dataset_pictures(manifold):
-    env = LasaEnv(manifold=manifold, obs_type="pixels")
-    positions = load_demonstrations("Sshape", manifold).positions
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_pixels_match_the_dataset_pictures(variant):
+    env = LasaEnv(variant=variant, obs_type="pixels")
+    positions = load_demonstrations("Sshape", variant).positions
     states = positions[5].astype(np.float32)  # the dataset's observation.state
     observation, _ = env.reset(seed=5)
     pictures = [observation["pixels"]] + [result[0]["pixels"] for result in replay(env, positions[5], 199)]
     for k in (0, 1, 60, 199):
-        np.testing.assert_array_equal(pictures[k], render_observation_image(states[: k + 1], manifold, positions))
+        np.testing.assert_array_equal(pictures[k], render_observation_image(states[: k + 1], variant, positions))
 
 
-@pytest.mark.parametrize("manifold", MANIFOLDS)
-def test_render(manifold):
-    env = gym.make(LASA_GYM_ID, manifold=manifold)
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_render(variant):
+    env = gym.make(LASA_GYM_ID, variant=variant)
     env.reset(seed=0)
     env.step(env.action_space.sample())
     frame = env.render()
@@ -247,7 +247,7 @@ def test_invalid_arguments():
 
 
 def test_config_features():
-    config = LasaEnvConfig(task="WShape", manifold="sphere", obs_type="pixels_agent_pos")
+    config = LasaEnvConfig(task="WShape", variant="sphere", obs_type="pixels_agent_pos")
     assert config.type == "lasa"
     assert config.gym_id == LASA_GYM_ID
     assert config.fps == load_demonstrations("WShape", "sphere").fps
@@ -268,7 +268,7 @@ def test_make_env_through_lerobot():
     from lerobot.envs.factory import make_env
     from lerobot.envs.utils import preprocess_observation
 
-    config = LasaEnvConfig(manifold="sphere", obs_type="pixels_agent_pos", episode_length=20)
+    config = LasaEnvConfig(variant="sphere", obs_type="pixels_agent_pos", episode_length=20)
     vector_env = make_env(config, n_envs=2)["lasa"][0]
     try:
         observation, _ = vector_env.reset(seed=[0, 1])
@@ -294,23 +294,23 @@ def test_environment_state_is_a_copy_of_the_position():
     assert config.features_map["environment_state"] == "observation.environment_state"
 
 
-@pytest.mark.parametrize("manifold", MANIFOLDS)
-def test_cameras_match_the_dataset_pictures(manifold):
-    env = LasaEnv(manifold=manifold, obs_type="pixels_agent_pos", cameras=("full", "wrist"), image_size=32)
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_cameras_match_the_dataset_pictures(variant):
+    env = LasaEnv(variant=variant, obs_type="pixels_agent_pos", cameras=("full", "wrist"), image_size=32)
     check_env(env.unwrapped, skip_render_check=True)
-    positions = load_demonstrations("Sshape", manifold).positions
+    positions = load_demonstrations("Sshape", variant).positions
     states = positions[2].astype(np.float32)
     observation, _ = env.reset(seed=2)
     assert set(observation["pixels"]) == {"full", "wrist"} and observation["pixels"]["full"].shape == (32, 32, 3)
     pictures = [observation["pixels"]] + [result[0]["pixels"] for result in replay(env, positions[2], 60)]
     for k in (0, 60):
         for camera in ("full", "wrist"):
-            expected = render_camera(states[: k + 1], manifold, positions, camera, 32)
+            expected = render_camera(states[: k + 1], variant, positions, camera, 32)
             np.testing.assert_array_equal(pictures[k][camera], expected)
 
 
 def test_cameras_through_lerobots_env_config():
-    config = LasaEnvConfig(manifold="sphere", obs_type="pixels", cameras=["full", "wrist"], image_size=64)
+    config = LasaEnvConfig(variant="sphere", obs_type="pixels", cameras=["full", "wrist"], image_size=64)
     assert config.features["pixels/wrist"].shape == (64, 64, 3)
     assert config.features_map["pixels/full"] == "observation.images.full"
     with pytest.raises(ValueError, match="`cameras` are seen with `obs_type` pixels or pixels_agent_pos"):

@@ -28,15 +28,15 @@ def test_the_default_column_is_the_policy_default_and_as_sampled_the_paper_caden
     # As sampled replans at the paper's T_e = 4, half its horizon of 8.
     assert VARIANTS[BEFORE]["n_action_steps"] == 4 and VARIANTS[BEFORE]["smoothing_degree"] is None
     # The state-based LASA configs (the main job's and the README's recipe) keep the policy's cadence.
-    for manifold in ("euclidean", "sphere"):
-        policy = json.loads((CONFIGS / f"rfmp_lasa_sshape_{manifold}.json").read_text())["policy"]
+    for variant in ("euclidean", "sphere"):
+        policy = json.loads((CONFIGS / f"rfmp_lasa_sshape_{variant}.json").read_text())["policy"]
         assert policy.get("n_action_steps", config.n_action_steps) == default["n_action_steps"]
 
 
-def test_runs_are_named_checkpoint_shape_and_manifold(tmp_path):
-    name, (checkpoint, shape, manifold) = parse_run(f"S S^2={tmp_path}/ckpt:Sshape:sphere")
-    assert (name, checkpoint, shape, manifold) == ("S S^2", tmp_path / "ckpt", "Sshape", "sphere")
-    with pytest.raises(argparse.ArgumentTypeError, match="NAME=CHECKPOINT:SHAPE:MANIFOLD"):
+def test_runs_are_named_checkpoint_shape_and_lasa_variant(tmp_path):
+    name, (checkpoint, shape, lasa_variant) = parse_run(f"S S^2={tmp_path}/ckpt:Sshape:sphere")
+    assert (name, checkpoint, shape, lasa_variant) == ("S S^2", tmp_path / "ckpt", "Sshape", "sphere")
+    with pytest.raises(argparse.ArgumentTypeError, match="NAME=CHECKPOINT:SHAPE:LASA_VARIANT"):
         parse_run("S S^2=ckpt")
 
 

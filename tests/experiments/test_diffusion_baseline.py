@@ -16,7 +16,7 @@ CONFIGS = Path(__file__).parents[2] / "configs"
 ENV_STATE_OBS_TYPE = "environment_state_agent_pos"
 
 
-def train_then_evaluate(config: Path, dataset: Path, obs_type: str, manifold: str, tmp_path: Path) -> dict:
+def train_then_evaluate(config: Path, dataset: Path, obs_type: str, variant: str, tmp_path: Path) -> dict:
     train_dir = tmp_path / "train"
     run(
         str(BIN / "lerobot-train"),
@@ -34,7 +34,7 @@ def train_then_evaluate(config: Path, dataset: Path, obs_type: str, manifold: st
     lerobot_eval_on_lasa(
         checkpoint,
         tmp_path / "eval",
-        manifold,
+        variant,
         "--policy.num_inference_steps=10",  # fewer denoising steps than the config's 100, to keep the test short
         f"--env.obs_type={obs_type}",
         "--env.episode_length=40",

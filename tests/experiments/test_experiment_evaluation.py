@@ -29,16 +29,16 @@ class ReplayDemonstrations:
         return torch.as_tensor(self.positions[np.arange(n_episodes) % len(self.positions), step])
 
 
-def replaying(shape: str, manifold: str) -> LoadedPolicy:
-    positions = load_demonstrations(shape, manifold).positions
+def replaying(shape: str, variant: str) -> LoadedPolicy:
+    positions = load_demonstrations(shape, variant).positions
     return LoadedPolicy(ReplayDemonstrations(positions), preprocessor=lambda x: x, postprocessor=lambda a: a)
 
 
-@pytest.mark.parametrize("manifold", ["euclidean", "sphere"])
-def test_replayed_demonstrations_are_measured_as_perfect(manifold):
-    demonstrations = load_demonstrations("Sshape", manifold)
+@pytest.mark.parametrize("variant", ["euclidean", "sphere"])
+def test_replayed_demonstrations_are_measured_as_perfect(variant):
+    demonstrations = load_demonstrations("Sshape", variant)
     starts = {"demo": [0, 1], "random": [10_000]}
-    evaluated = evaluate_rollouts(replaying("Sshape", manifold), demonstrations, starts)
+    evaluated = evaluate_rollouts(replaying("Sshape", variant), demonstrations, starts)
     assert set(evaluated) == {"demo", "random"}
     for start, seeds in starts.items():
         result = evaluated[start]

@@ -88,7 +88,7 @@ def evaluated_starts(dtwd: float) -> dict:
 def rfmp_result(seed: int, dtwd: float, paper_sampling_dtwd: float) -> dict:
     """An RFMP run's result.json: the rollouts at the config's temperature, and at 1 under "rfmp_paper_sampling"."""
     return {
-        "experiment": {"shape": "Sshape", "manifold": "euclidean"},
+        "experiment": {"shape": "Sshape", "variant": "euclidean"},
         "policy": "rfmp",
         "seed": seed,
         "inference": {"median_ms": 1.0, "p90_ms": 1.2},

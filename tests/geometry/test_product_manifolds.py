@@ -379,7 +379,7 @@ def test_lerobot_train_then_lerobot_eval_on_poses(tmp_path):
     run(
         BIN / "lerobot-eval",
         *(f"--policy.path={checkpoint}", "--policy.device=cpu", f"--output_dir={eval_dir}"),
-        *("--env.type=lasa", "--env.manifold=pose", "--env.episode_length=20"),
+        *("--env.type=lasa", "--env.variant=pose", "--env.episode_length=20"),
         *("--eval.n_episodes=1", "--eval.batch_size=1", "--eval.use_async_envs=false"),
     )
     assert json.loads((eval_dir / "eval_info.json").read_text())["overall"]["n_episodes"] == 1

@@ -34,7 +34,7 @@ def run(
     return result.stdout + result.stderr
 
 
-def lerobot_eval_on_lasa(checkpoint: Path, eval_dir: Path, manifold: str, *flags: str, episodes: int = 2) -> dict:
+def lerobot_eval_on_lasa(checkpoint: Path, eval_dir: Path, variant: str, *flags: str, episodes: int = 2) -> dict:
     """`lerobot-eval` of `checkpoint` in the LASA environment for `episodes` episodes in one batch (`flags` add to
     or override the command line); returns its `eval_info.json` after checking that the success rate it reports is
     the share of its episodes that ended in success."""
@@ -43,7 +43,7 @@ def lerobot_eval_on_lasa(checkpoint: Path, eval_dir: Path, manifold: str, *flags
         f"--policy.path={checkpoint}",
         "--policy.device=cpu",
         "--env.type=lasa",
-        f"--env.manifold={manifold}",
+        f"--env.variant={variant}",
         f"--eval.n_episodes={episodes}",
         f"--eval.batch_size={episodes}",
         "--eval.use_async_envs=false",

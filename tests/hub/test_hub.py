@@ -108,7 +108,7 @@ def test_convert_push_fails_before_converting(no_token, tmp_path, capsys):
         (["--push-to-hub", "--repo-id", "alice/lasa_sshape"], "hf auth login"),
     ):
         with pytest.raises(SystemExit):
-            convert_module.main(["--shape", "Sshape", "--manifold", "euclidean", "--root", str(root), *argv])
+            convert_module.main(["--shape", "Sshape", "--variant", "euclidean", "--root", str(root), *argv])
         assert message in capsys.readouterr().err
         assert not root.exists()
 
@@ -120,7 +120,7 @@ def test_convert_push_fails_before_converting(no_token, tmp_path, capsys):
 def test_convert_lasa_pushes_the_dataset_with_its_card(fake_hub, tmp_path):
     repo_id = "alice/lasa_sshape_sphere"
     root = tmp_path / "sshape_sphere"
-    argv = ["--shape", "Sshape", "--manifold", "sphere", "--root", str(root), "--no-images"]
+    argv = ["--shape", "Sshape", "--variant", "sphere", "--root", str(root), "--no-images"]
     convert_module.main([*argv, "--repo-id", repo_id, "--push-to-hub"])
 
     repo = fake_hub.repo(repo_id, "dataset")
@@ -244,7 +244,7 @@ def test_end_of_training_push_writes_the_rfmp_model_card(pushed_policy):
         '"Draw the LASA Sshape on the plane"',
         "| Steps | 6 |",
         "| Seed | 3 |",
-        f"lerobot-eval --policy.path={POLICY_REPO} --env.type=lasa --env.task=Sshape --env.manifold=euclidean",
+        f"lerobot-eval --policy.path={POLICY_REPO} --env.type=lasa --env.task=Sshape --env.variant=euclidean",
         f'RFMPPolicy.from_pretrained("{POLICY_REPO}")',
         "No evaluation results",
     ):

@@ -6,7 +6,7 @@ import pytest
 from lerobot_rfmp.lasa import (
     AVAILABLE_SHAPES,
     LASA_SHAPES,
-    MANIFOLDS,
+    VARIANTS,
     load_demonstrations,
     project_to_sphere,
     projection_centre,
@@ -20,14 +20,14 @@ def test_shape_names():
     assert list(LASA_SHAPES) == sorted(LASA_SHAPES)
     assert {"Sshape", "WShape", "LShape"} <= set(LASA_SHAPES)
     assert AVAILABLE_SHAPES == (*LASA_SHAPES, "Multi_L")
-    assert MANIFOLDS == ("euclidean", "sphere")
+    assert VARIANTS == ("euclidean", "sphere")
 
 
-@pytest.mark.parametrize("manifold", MANIFOLDS)
+@pytest.mark.parametrize("variant", VARIANTS)
 @pytest.mark.parametrize("shape", ["Sshape", "GShape", "Multi_L"])
-def test_demonstrations(shape, manifold):
-    demos = load_demonstrations(shape, manifold)
-    dim = 2 if manifold == "euclidean" else 3
+def test_demonstrations(shape, variant):
+    demos = load_demonstrations(shape, variant)
+    dim = 2 if variant == "euclidean" else 3
     n_demos = 14 if shape == "Multi_L" else 7
     assert demos.positions.shape == (n_demos, 200, dim)
     assert demos.positions.dtype == np.float64
@@ -35,7 +35,7 @@ def test_demonstrations(shape, manifold):
     assert isinstance(demos.fps, int) and 20 <= demos.fps <= 90
     # Every demonstration ends exactly on the shared goal.
     np.testing.assert_allclose(demos.positions[:, -1], np.broadcast_to(demos.goal, (n_demos, dim)), atol=1e-12)
-    if manifold == "sphere":
+    if variant == "sphere":
         np.testing.assert_allclose(np.linalg.norm(demos.positions, axis=-1), 1.0, atol=1e-12)
 
 
@@ -78,17 +78,15 @@ def test_results_are_cached_and_read_only():
         demos.positions[0, 0, 0] = 1.0
 
 
-@pytest.mark.parametrize(
-    ("shape", "manifold", "message"), [("Foo", "sphere", "shape"), ("Sshape", "torus", "manifold")]
-)
-def test_unknown_names(shape, manifold, message):
+@pytest.mark.parametrize(("shape", "variant", "message"), [("Foo", "sphere", "shape"), ("Sshape", "torus", "variant")])
+def test_unknown_names(shape, variant, message):
     with pytest.raises(ValueError, match=rf"Unknown LASA {message} .*Valid names: .*"):
-        load_demonstrations(shape, manifold)
+        load_demonstrations(shape, variant)
 
 
-@pytest.mark.parametrize("shape, manifold", [("Sshape", "euclidean"), ("Multi_Models_1", "sphere")])
-def test_task_descriptions_parse_back(shape, manifold):
-    task = task_description(shape, manifold)
-    assert parse_task_description(task) == (shape, manifold)
+@pytest.mark.parametrize("shape, variant", [("Sshape", "euclidean"), ("Multi_Models_1", "sphere")])
+def test_task_descriptions_parse_back(shape, variant):
+    task = task_description(shape, variant)
+    assert parse_task_description(task) == (shape, variant)
     for other in ("Pick up the cube", task + " twice", task.replace(shape, "two words")):
         assert parse_task_description(other) is None

@@ -19,7 +19,7 @@ from lerobot_rfmp.geometry.quaternions import (
     quaternion_log,
     quaternion_multiply,
 )
-from lerobot_rfmp.lasa import ALL_MANIFOLDS, AVAILABLE_SHAPES, MANIFOLD_SPECS, POSE_SPEC, load_demonstrations
+from lerobot_rfmp.lasa import ALL_VARIANTS, AVAILABLE_SHAPES, POSE_SPEC, VARIANT_SPECS, load_demonstrations
 from lerobot_rfmp.lasa.data import parse_task_description, task_description
 from lerobot_rfmp.lasa.dataset_card import lasa_dataset_card_kwargs
 from lerobot_rfmp.lasa.poses import ORIENTATION_RADIUS, Q_GOAL, planar_view
@@ -37,8 +37,8 @@ from lerobot_rfmp.policy.feature_manifolds import feature_manifold, with_manifol
 POSE_VARIANTS = ("orientation", "pose")
 
 
-def quaternion_part(points: np.ndarray, manifold: str) -> np.ndarray:
-    return points[..., :4] if manifold == "orientation" else points[..., 3:7]
+def quaternion_part(points: np.ndarray, variant: str) -> np.ndarray:
+    return points[..., :4] if variant == "orientation" else points[..., 3:7]
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -79,16 +79,16 @@ def test_continuous_hemisphere_flips_only_where_the_dot_product_is_negative():
 
 
 @pytest.mark.parametrize("shape", ["Sshape", "GShape", "Multi_L"])
-@pytest.mark.parametrize("manifold", POSE_VARIANTS)
-def test_unit_quaternions_continuous_hemisphere_shared_goal(shape, manifold):
-    demos = load_demonstrations(shape, manifold)
-    assert demos.positions.dtype == np.float64 and demos.dim == (4 if manifold == "orientation" else 8)
+@pytest.mark.parametrize("variant", POSE_VARIANTS)
+def test_unit_quaternions_continuous_hemisphere_shared_goal(shape, variant):
+    demos = load_demonstrations(shape, variant)
+    assert demos.positions.dtype == np.float64 and demos.dim == (4 if variant == "orientation" else 8)
     assert demos.positions.shape[:2] == (14 if shape == "Multi_L" else 7, 200)
-    q = quaternion_part(demos.positions, manifold)
+    q = quaternion_part(demos.positions, variant)
     np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, rtol=0, atol=1e-6)
     assert np.all(np.sum(q[:, 1:] * q[:, :-1], axis=-1) > 0)
     np.testing.assert_array_equal(demos.positions[:, -1], np.broadcast_to(demos.goal, demos.positions[:, -1].shape))
-    np.testing.assert_array_equal(quaternion_part(demos.goal, manifold), Q_GOAL)
+    np.testing.assert_array_equal(quaternion_part(demos.goal, variant), Q_GOAL)
     # The geodesic distance to the goal stays at most ORIENTATION_RADIUS (and reaches it), far from pi / 2.
     distances = quaternion_distance(q, Q_GOAL)
     assert distances.max() == pytest.approx(ORIENTATION_RADIUS)
@@ -121,15 +121,15 @@ def test_planar_view_recovers_the_shape():
 
 
 def test_specs_tasks_and_unknown_names():
-    assert MANIFOLD_SPECS == {"euclidean": "euclidean", "sphere": "sphere", "orientation": "sphere", "pose": POSE_SPEC}
+    assert VARIANT_SPECS == {"euclidean": "euclidean", "sphere": "sphere", "orientation": "sphere", "pose": POSE_SPEC}
     assert [name for name, _ in factor_slices(POSE_SPEC, 8)] == ["euclidean", "sphere", "euclidean"]
     assert load_demonstrations("Sshape", "pose").spec == POSE_SPEC
-    tasks = {task_description("Sshape", manifold) for manifold in ALL_MANIFOLDS}
+    tasks = {task_description("Sshape", variant) for variant in ALL_VARIANTS}
     assert len(tasks) == 4
-    for manifold in ALL_MANIFOLDS:
-        assert parse_task_description(task_description("WShape", manifold)) == ("WShape", manifold)
+    for variant in ALL_VARIANTS:
+        assert parse_task_description(task_description("WShape", variant)) == ("WShape", variant)
     assert "Multi_L" in AVAILABLE_SHAPES
-    with pytest.raises(ValueError, match="Unknown LASA manifold 'quaternion'"):
+    with pytest.raises(ValueError, match="Unknown LASA variant 'quaternion'"):
         load_demonstrations("Sshape", "quaternion")
 
 
@@ -137,19 +137,19 @@ def test_specs_tasks_and_unknown_names():
 # Metrics.
 
 
-@pytest.mark.parametrize("manifold", POSE_VARIANTS)
-def test_dtwd_of_a_demonstration_to_itself_is_zero_even_with_flipped_quaternions(manifold):
-    demos = load_demonstrations("Sshape", manifold)
-    assert dtw_to_demonstration(demos.positions[3], demos.positions, 3, manifold) == 0.0
-    assert dtw_to_demonstration(demos.positions[3], demos.positions, 2, manifold) > 0.0
+@pytest.mark.parametrize("variant", POSE_VARIANTS)
+def test_dtwd_of_a_demonstration_to_itself_is_zero_even_with_flipped_quaternions(variant):
+    demos = load_demonstrations("Sshape", variant)
+    assert dtw_to_demonstration(demos.positions[3], demos.positions, 3, variant) == 0.0
+    assert dtw_to_demonstration(demos.positions[3], demos.positions, 2, variant) > 0.0
     flipped = demos.positions[3].copy()
-    quaternion_part(flipped, manifold)[::3] *= -1
-    assert dtw_to_demonstration(flipped, demos.positions, 3, manifold) == 0.0
-    assert np.all(pointwise_distance(flipped, demos.positions[3], manifold) == 0)
+    quaternion_part(flipped, variant)[::3] *= -1
+    assert dtw_to_demonstration(flipped, demos.positions, 3, variant) == 0.0
+    assert np.all(pointwise_distance(flipped, demos.positions[3], variant) == 0)
     # The jerk is measured on the continuous hemisphere: the flips add none.
     dt = 1.0 / demos.fps
-    assert rollout_metrics(flipped, flipped[1:], demos.positions, 3, manifold, dt) == rollout_metrics(
-        demos.positions[3], demos.positions[3, 1:], demos.positions, 3, manifold, dt
+    assert rollout_metrics(flipped, flipped[1:], demos.positions, 3, variant, dt) == rollout_metrics(
+        demos.positions[3], demos.positions[3, 1:], demos.positions, 3, variant, dt
     )
 
 
@@ -182,7 +182,7 @@ def test_pose_normalization_and_fraction_on_manifold():
     actions[3, 7] = np.nan
     assert fraction_on_manifold(actions, "pose") == 0.5
     assert fraction_on_manifold(actions[:, 3:7], "orientation") == 0.75
-    with pytest.raises(ValueError, match="manifold"):
+    with pytest.raises(ValueError, match="variant"):
         fraction_on_manifold(actions, "quaternion")
 
 
@@ -192,37 +192,35 @@ def test_pose_normalization_and_fraction_on_manifold():
 
 @pytest.fixture(scope="module", params=POSE_VARIANTS)
 def converted_pose_sshape(request, tmp_path_factory):
-    """(manifold, root) of the Sshape converted on "orientation" and "pose", with an environment state."""
+    """(variant, root) of the Sshape converted on "orientation" and "pose", with an environment state."""
     root = tmp_path_factory.mktemp("lasa_poses") / f"sshape_{request.param}"
     return request.param, convert_lasa("Sshape", request.param, root, environment_state=True)
 
 
 def test_converted_pose_dataset_round_trip(converted_pose_sshape):
-    manifold, root = converted_pose_sshape
-    dataset = LeRobotDataset(f"local/lasa_sshape_{manifold}", root=root)
-    demos = load_demonstrations("Sshape", manifold)
+    variant, root = converted_pose_sshape
+    dataset = LeRobotDataset(f"local/lasa_sshape_{variant}", root=root)
+    demos = load_demonstrations("Sshape", variant)
     assert dataset.num_episodes == 7 and dataset.num_frames == 7 * 200 and dataset.fps == demos.fps
     assert OBS_IMAGE not in dataset.features
-    names = (
-        ["qw", "qx", "qy", "qz"] if manifold == "orientation" else ["x", "y", "z", "qw", "qx", "qy", "qz", "gripper"]
-    )
+    names = ["qw", "qx", "qy", "qz"] if variant == "orientation" else ["x", "y", "z", "qw", "qx", "qy", "qz", "gripper"]
     for key in (OBS_STATE, ACTION, OBS_ENV_STATE):
         assert dataset.meta.features[key]["names"] == names
-        assert feature_manifold(dataset.meta, key) == MANIFOLD_SPECS[manifold]
-    assert feature_manifold(LeRobotDatasetMetadata(f"local/lasa_sshape_{manifold}", root=root), ACTION) == (
-        "sphere" if manifold == "orientation" else "euclidean:3,sphere:4,euclidean:1"
+        assert feature_manifold(dataset.meta, key) == VARIANT_SPECS[variant]
+    assert feature_manifold(LeRobotDatasetMetadata(f"local/lasa_sshape_{variant}", root=root), ACTION) == (
+        "sphere" if variant == "orientation" else "euclidean:3,sphere:4,euclidean:1"
     )
     info = json.loads((root / "meta" / "info.json").read_text())
-    assert info["features"][ACTION]["info"] == {"manifold": MANIFOLD_SPECS[manifold], "commands": OBS_STATE}
+    assert info["features"][ACTION]["info"] == {"manifold": VARIANT_SPECS[variant], "commands": OBS_STATE}
     columns = dataset.hf_dataset.with_format("numpy")
     states = np.stack(columns[OBS_STATE]).reshape(7, 200, demos.dim)
     actions = np.stack(columns[ACTION]).reshape(7, 200, demos.dim)
     np.testing.assert_array_equal(states, demos.positions.astype(np.float32))
     np.testing.assert_array_equal(actions[:, :-1], states[:, 1:])
-    q = quaternion_part(states.astype(np.float64), manifold)
+    q = quaternion_part(states.astype(np.float64), variant)
     np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-6)
     assert np.all(np.sum(q[:, 1:] * q[:, :-1], axis=-1) > 0)
-    assert parse_task_description(dataset[0]["task"]) == ("Sshape", manifold)
+    assert parse_task_description(dataset[0]["task"]) == ("Sshape", variant)
 
 
 def test_pose_datasets_refuse_images(tmp_path, capsys):
@@ -237,11 +235,11 @@ def test_pose_datasets_refuse_images(tmp_path, capsys):
 
 
 def test_every_variant_declares_its_manifold():
-    for manifold in ALL_MANIFOLDS:
-        features = dataset_features(manifold, environment_state=True)
-        assert (OBS_IMAGE in features) == (manifold in ("euclidean", "sphere"))
+    for variant in ALL_VARIANTS:
+        features = dataset_features(variant, environment_state=True)
+        assert (OBS_IMAGE in features) == (variant in ("euclidean", "sphere"))
         for key in (OBS_STATE, ACTION, OBS_ENV_STATE):
-            assert feature_manifold(features, key) == MANIFOLD_SPECS[manifold]
+            assert feature_manifold(features, key) == VARIANT_SPECS[variant]
         assert feature_manifold(features, OBS_IMAGE) is None and feature_manifold(features, "missing") is None
 
 
@@ -275,18 +273,18 @@ def replay(env: LasaEnv, demo: np.ndarray, n_steps: int) -> list:
 
 
 @pytest.mark.filterwarnings("ignore:.*Box .* space")  # the pose's position is unbounded on purpose
-@pytest.mark.parametrize("manifold", POSE_VARIANTS)
-def test_pose_env_passes_the_gymnasium_checks_and_renders(manifold):
-    env = gym.make(LASA_GYM_ID, manifold=manifold, obs_type="environment_state_agent_pos", start="random")
+@pytest.mark.parametrize("variant", POSE_VARIANTS)
+def test_pose_env_passes_the_gymnasium_checks_and_renders(variant):
+    env = gym.make(LASA_GYM_ID, variant=variant, obs_type="environment_state_agent_pos", start="random")
     check_env(env.unwrapped, skip_render_check=False)
     env.reset(seed=0)
     assert env.render().shape == (384, 384, 3)
 
 
-@pytest.mark.parametrize("manifold", POSE_VARIANTS)
-def test_pose_env_replays_a_demonstration_to_success(manifold):
-    demos = load_demonstrations("Sshape", manifold)
-    env = LasaEnv(manifold=manifold, episode_length=220)
+@pytest.mark.parametrize("variant", POSE_VARIANTS)
+def test_pose_env_replays_a_demonstration_to_success(variant):
+    demos = load_demonstrations("Sshape", variant)
+    env = LasaEnv(variant=variant, episode_length=220)
     observation, info = env.reset(seed=1)
     assert info["demo_index"] == 1
     np.testing.assert_array_equal(observation["agent_pos"], demos.positions[1, 0].astype(np.float32))
@@ -297,7 +295,7 @@ def test_pose_env_replays_a_demonstration_to_success(manifold):
     # Flipping the sign of the quaternion changes neither the reward nor the success.
     env.reset(seed=1)
     flipped = demos.positions[1].copy()
-    quaternion_part(flipped, manifold)[1::2] *= -1
+    quaternion_part(flipped, variant)[1::2] *= -1
     flipped_results = replay(env, flipped, 220)
     assert flipped_results[-1][-1]["is_success"]
     np.testing.assert_allclose([r[1] for r in flipped_results], [r[1] for r in results], atol=1e-6)
@@ -307,7 +305,7 @@ def test_pose_env_replays_a_demonstration_to_success(manifold):
 
 
 def test_pose_success_needs_every_factor_at_the_goal():
-    env = LasaEnv(manifold="pose", episode_length=1)
+    env = LasaEnv(variant="pose", episode_length=1)
     goal = env.demos.goal
     for offset, success in [
         ((), True),
@@ -328,24 +326,24 @@ def test_pose_success_needs_every_factor_at_the_goal():
 
 
 def test_pose_actions_are_projected_onto_the_manifold():
-    env = LasaEnv(manifold="pose")
+    env = LasaEnv(variant="pose")
     env.reset(seed=0)
     observation, reward, *_ = env.step(np.array([1e30, -2.0, 3.0, 0.0, 30.0, 0.0, -40.0, 1.7]))
     state = observation["agent_pos"]
     assert state.dtype == np.float32 and np.isfinite(state).all() and np.isfinite(reward)
     np.testing.assert_allclose(state[3:], [0.0, 0.6, 0.0, -0.8, 1.0], atol=1e-7)
     assert env.step(np.array([0, 0, 0, 1e-300, 0, 0, 0, -3.0]))[0]["agent_pos"][3:].tolist() == [1, 0, 0, 0, 0]
-    orientation = LasaEnv(manifold="orientation")
+    orientation = LasaEnv(variant="orientation")
     orientation.reset(seed=0)
     state = orientation.step(np.array([2.0, 0.0, 0.0, 0.0]))[0]["agent_pos"]
     np.testing.assert_array_equal(state, [1.0, 0.0, 0.0, 0.0])
     for seed in range(5):  # random starts stay on the manifold too
-        start = LasaEnv(manifold="pose", start="random").reset(seed=seed)[0]["agent_pos"]
+        start = LasaEnv(variant="pose", start="random").reset(seed=seed)[0]["agent_pos"]
         assert abs(np.linalg.norm(start[3:7]) - 1) < 1e-6 and 0 <= start[7] <= 1
 
 
 @pytest.mark.parametrize(
-    ("manifold", "action", "message"),
+    ("variant", "action", "message"),
     [
         ("pose", [0.0] * 7, "shape"),
         ("pose", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], "quaternion of An action must be a nonzero"),
@@ -355,22 +353,22 @@ def test_pose_actions_are_projected_onto_the_manifold():
         ("orientation", [1.0, 0.0, 0.0], "shape"),
     ],
 )
-def test_pose_env_refuses_bad_actions(manifold, action, message):
-    env = LasaEnv(manifold=manifold)
+def test_pose_env_refuses_bad_actions(variant, action, message):
+    env = LasaEnv(variant=variant)
     env.reset(seed=0)
     with pytest.raises(ValueError, match=message):
         env.step(np.array(action))
 
 
-@pytest.mark.parametrize("manifold", POSE_VARIANTS)
-def test_pose_env_and_config_refuse_pixels(manifold):
+@pytest.mark.parametrize("variant", POSE_VARIANTS)
+def test_pose_env_and_config_refuse_pixels(variant):
     for obs_type in ("pixels", "pixels_agent_pos"):
         with pytest.raises(ValueError, match="state-only"):
-            LasaEnv(manifold=manifold, obs_type=obs_type)
+            LasaEnv(variant=variant, obs_type=obs_type)
         with pytest.raises(ValueError, match="state-only"):
-            LasaEnvConfig(manifold=manifold, obs_type=obs_type)
-    config = LasaEnvConfig(manifold=manifold, obs_type="environment_state_agent_pos")
-    dim = load_demonstrations("Sshape", manifold).dim
+            LasaEnvConfig(variant=variant, obs_type=obs_type)
+    config = LasaEnvConfig(variant=variant, obs_type="environment_state_agent_pos")
+    dim = load_demonstrations("Sshape", variant).dim
     assert {key: feature.shape for key, feature in config.features.items()} == {
         "action": (dim,),
         "agent_pos": (dim,),
@@ -382,7 +380,7 @@ def test_pose_env_through_lerobot():
     from lerobot.envs.factory import make_env
     from lerobot.envs.utils import preprocess_observation
 
-    vector_env = make_env(LasaEnvConfig(manifold="pose", episode_length=5), n_envs=2)["lasa"][0]
+    vector_env = make_env(LasaEnvConfig(variant="pose", episode_length=5), n_envs=2)["lasa"][0]
     try:
         observation, _ = vector_env.reset(seed=[0, 1])
         assert preprocess_observation(observation)["observation.state"].shape == (2, 8)

@@ -128,7 +128,7 @@ def test_lerobot_train_and_eval_on_cuda_with_amp(sshape_dataset, tmp_path):
         f"--policy.path={output_dir / 'checkpoints' / 'last' / 'pretrained_model'}",
         "--policy.device=cuda",
         "--env.type=lasa",
-        "--env.manifold=sphere",
+        "--env.variant=sphere",
         "--eval.n_episodes=1",
         "--eval.batch_size=1",
         "--eval.use_async_envs=false",

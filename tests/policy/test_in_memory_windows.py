@@ -33,7 +33,7 @@ def loaded_batch(root, indices, delta_indices=None):
 
 
 @pytest.mark.parametrize(
-    ("manifold", "settings"),
+    ("variant", "settings"),
     [
         ("euclidean", {}),  # the state recipe: 200 observations and 165 actions per window
         ("euclidean", {"references_per_sample": 4, "samples_per_reference": 2, "observation_stride": 5}),
@@ -41,8 +41,8 @@ def loaded_batch(root, indices, delta_indices=None):
         ("pose", {}),  # R^3 x S^3 x R: the per-factor normalization
     ],
 )
-def test_the_windows_in_memory_equal_lerobots_after_normalization(sshape_dataset, manifold, settings):
-    root = sshape_dataset(manifold, images=False)
+def test_the_windows_in_memory_equal_lerobots_after_normalization(sshape_dataset, variant, settings):
+    root = sshape_dataset(variant, images=False)
     policy, preprocessor = policy_and_preprocessor(root, **settings)
     config = policy.config
     windows = {OBS_STATE: config.observation_window, ACTION: config.action_window}

@@ -25,7 +25,7 @@ from experiments.rollout_rtc import (
 )
 from lerobot_rfmp.datasets.convert_lasa import dataset_features
 from lerobot_rfmp.envs.lasa_env import project_action
-from lerobot_rfmp.lasa import ALL_MANIFOLDS, load_demonstrations
+from lerobot_rfmp.lasa import ALL_VARIANTS, load_demonstrations
 from lerobot_rfmp.metrics import largest_norm_deviation
 from lerobot_rfmp.robots import (
     LasaRobot,
@@ -41,10 +41,10 @@ def make_robot(tmp_path: Path, **settings) -> LasaRobot:
     return LasaRobot(LasaRobotConfig(calibration_dir=tmp_path / "calibration", **settings))
 
 
-@pytest.mark.parametrize("manifold", ALL_MANIFOLDS)
-def test_features_are_the_datasets_with_lerobots_pos_suffix(manifold, tmp_path):
-    robot = make_robot(tmp_path, manifold=manifold)
-    names = dataset_features(manifold, images=False)["observation.state"]["names"]
+@pytest.mark.parametrize("variant", ALL_VARIANTS)
+def test_features_are_the_datasets_with_lerobots_pos_suffix(variant, tmp_path):
+    robot = make_robot(tmp_path, variant=variant)
+    names = dataset_features(variant, images=False)["observation.state"]["names"]
     expected = {f"{name}.pos": float for name in names}
     assert robot.observation_features == robot.action_features == expected  # readable before connect()
     robot.connect()
@@ -53,11 +53,11 @@ def test_features_are_the_datasets_with_lerobots_pos_suffix(manifold, tmp_path):
     assert robot.is_calibrated and robot.name == "lasa_sim"
 
 
-@pytest.mark.parametrize("manifold", ALL_MANIFOLDS)
-def test_connect_starts_at_the_demonstration_of_the_seed(manifold, tmp_path):
-    robot = make_robot(tmp_path, manifold=manifold, seed=9)
+@pytest.mark.parametrize("variant", ALL_VARIANTS)
+def test_connect_starts_at_the_demonstration_of_the_seed(variant, tmp_path):
+    robot = make_robot(tmp_path, variant=variant, seed=9)
     robot.connect()
-    demos = load_demonstrations("Sshape", manifold)
+    demos = load_demonstrations("Sshape", variant)
     assert robot.demo_index == 9 % demos.n_demos
     np.testing.assert_array_equal(
         list(robot.get_observation().values()), demos.positions[robot.demo_index, 0].astype(np.float32)
@@ -65,7 +65,7 @@ def test_connect_starts_at_the_demonstration_of_the_seed(manifold, tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("manifold", "action"),
+    ("variant", "action"),
     [
         ("euclidean", [1.5, -20.0]),
         ("sphere", [0.1, 0.2, 2.0]),
@@ -73,14 +73,14 @@ def test_connect_starts_at_the_demonstration_of_the_seed(manifold, tmp_path):
         ("pose", [1.0, 2.0, 3.0, 0.0, 3.0, 0.0, 4.0, 1.7]),
     ],
 )
-def test_send_action_moves_to_the_action_projected_as_the_environment_does(manifold, action, tmp_path):
-    robot = make_robot(tmp_path, manifold=manifold)
+def test_send_action_moves_to_the_action_projected_as_the_environment_does(variant, action, tmp_path):
+    robot = make_robot(tmp_path, variant=variant)
     robot.connect()
     sent = robot.send_action(dict(zip(robot.action_features, action, strict=True)))
-    expected = project_action(action, manifold, len(action)).astype(np.float32)
+    expected = project_action(action, variant, len(action)).astype(np.float32)
     np.testing.assert_array_equal(list(sent.values()), expected)
     assert robot.get_observation() == sent
-    assert largest_norm_deviation(np.array([list(sent.values())]), manifold) < 1e-6
+    assert largest_norm_deviation(np.array([list(sent.values())]), variant) < 1e-6
 
 
 @pytest.mark.parametrize(
@@ -103,7 +103,7 @@ def test_bad_actions_are_refused_and_the_robot_stays(action, message, tmp_path):
 
 
 def test_a_zero_sphere_action_is_refused(tmp_path):
-    robot = make_robot(tmp_path, manifold="sphere")
+    robot = make_robot(tmp_path, variant="sphere")
     robot.connect()
     with pytest.raises(ValueError, match="nonzero vector"):
         robot.send_action({"x.pos": 0.0, "y.pos": 0.0, "z.pos": 0.0})
@@ -125,15 +125,15 @@ def test_lerobots_connection_errors(tmp_path):
         robot.disconnect()
 
 
-@pytest.mark.parametrize("manifold", ["euclidean", "pose"])
-def test_random_starts_are_deterministic_per_seed_and_reconnecting_starts_over(manifold, tmp_path):
+@pytest.mark.parametrize("variant", ["euclidean", "pose"])
+def test_random_starts_are_deterministic_per_seed_and_reconnecting_starts_over(variant, tmp_path):
     def start(seed: int) -> list[float]:
-        robot = make_robot(tmp_path, manifold=manifold, start="random", seed=seed)
+        robot = make_robot(tmp_path, variant=variant, start="random", seed=seed)
         robot.connect()
         return list(robot.get_observation().values())
 
     assert start(3) == start(3) != start(4)
-    robot = make_robot(tmp_path, manifold=manifold, start="random", seed=3)
+    robot = make_robot(tmp_path, variant=variant, start="random", seed=3)
     robot.connect()
     robot.send_action(dict(zip(robot.action_features, np.ones(len(robot.action_features)), strict=True)))
     robot.disconnect()
@@ -148,7 +148,7 @@ def test_random_starts_are_deterministic_per_seed_and_reconnecting_starts_over(m
     ("settings", "message"),
     [
         ({"shape": "Circle"}, "Unknown LASA shape 'Circle'"),
-        ({"manifold": "torus"}, "Unknown LASA manifold 'torus'"),
+        ({"variant": "torus"}, "Unknown LASA variant 'torus'"),
         ({"start": "middle"}, r"`start` must be one of \('demo', 'random'\). Got 'middle'"),
         ({"seed": -1}, "`seed` must be a non-negative integer. Got -1"),
         ({"start_noise": -0.1}, "`start_noise` must be >= 0. Got -0.1"),
@@ -175,7 +175,7 @@ def test_lerobot_finds_the_robot_and_the_inference_time_step_through_the_plugin(
         "from lerobot.robots.utils import make_robot_from_config\n"
         "assert 'lasa_sim' not in RobotConfig.get_known_choices()\n"
         "register_third_party_plugins()\n"
-        f"config = RobotConfig.get_choice_class('lasa_sim')(manifold='sphere', calibration_dir=Path('{tmp_path}'))\n"
+        f"config = RobotConfig.get_choice_class('lasa_sim')(variant='sphere', calibration_dir=Path('{tmp_path}'))\n"
         "print(type(make_robot_from_config(config)).__name__)\n"
         "print(ProcessorStepRegistry.get('rfmp_simulated_inference_time').__name__)\n"
     )
@@ -262,7 +262,7 @@ def check_recorded_rollout(settings: RolloutSettings, root: Path) -> None:
 
 @pytest.mark.slow
 def test_lerobot_rollout_records_a_synchronous_episode(rfmp_checkpoint, tmp_path):
-    settings = RolloutSettings(rfmp_checkpoint("sphere"), manifold="sphere", episode_length=43)
+    settings = RolloutSettings(rfmp_checkpoint("sphere"), variant="sphere", episode_length=43)
     root = tmp_path / "rollout"
     output = run(
         BIN / "lerobot-rollout",
@@ -275,7 +275,7 @@ def test_lerobot_rollout_records_a_synchronous_episode(rfmp_checkpoint, tmp_path
 
 @pytest.mark.slow
 def test_lerobot_rollout_with_real_time_chunking_and_a_simulated_inference_time(rfmp_checkpoint, tmp_path):
-    settings = RolloutSettings(rfmp_checkpoint("sphere"), manifold="sphere", episode_length=43)
+    settings = RolloutSettings(rfmp_checkpoint("sphere"), variant="sphere", episode_length=43)
     checkpoint = with_simulated_inference_time(settings.checkpoint, tmp_path / "delayed", 1 / settings.fps)
     root, chunks = tmp_path / "rollout", tmp_path / "chunks.log"
     arguments = rollout_arguments(settings, "rtc", 0, checkpoint, root, tmp_path / "calibration")

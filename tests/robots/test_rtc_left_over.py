@@ -78,7 +78,7 @@ class RecordedRFMP:
 
 def run_engine(tmp_path, policy) -> dict[int, torch.Tensor]:
     """`STEPS` control steps of the RTC engine with `policy` on the robot (R^2): the action sent at each step."""
-    robot = LasaRobot(LasaRobotConfig(manifold="euclidean", calibration_dir=tmp_path))
+    robot = LasaRobot(LasaRobotConfig(variant="euclidean", calibration_dir=tmp_path))
     robot.connect()
     keys = list(robot.observation_features)
     features = {

@@ -118,7 +118,7 @@ def test_lerobots_robot_client_drives_the_lasa_robot_with_rfmp_from_the_plugins_
     """LeRobot's unchanged `robot_client` and `lerobot-rfmp-policy-server` in two processes on 127.0.0.1: the
     server loads RFMP and predicts chunks for the client's observations, and the client executes them (it stamps
     each observation with the step of the last action it executed)."""
-    settings = RolloutSettings(rfmp_checkpoint("sphere"), manifold="sphere")
+    settings = RolloutSettings(rfmp_checkpoint("sphere"), variant="sphere")
     port, client_log = free_port(), tmp_path / "client.log"
     arguments = client_arguments(settings, ClientSettings(), 0, port, tmp_path / "calibration")
     with policy_server(tmp_path / "server.log", port, settings.fps, 1 / 30, tmp_path) as server_log:
