@@ -9,7 +9,6 @@ import copy
 from collections import deque
 from pathlib import Path
 
-import numpy as np
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
@@ -30,6 +29,7 @@ from lerobot_rfmp.policy.chunk_continuation import ChunkContinuation
 from lerobot_rfmp.policy.configuration_rfmp import SAMPLING_SETTINGS, RFMPConfig
 from lerobot_rfmp.policy.flow_matching import flow_matching_loss
 from lerobot_rfmp.policy.in_memory_windows import FRAME_INDEX, load_in_memory_windows
+from lerobot_rfmp.policy.input_checks import InputChecks
 from lerobot_rfmp.policy.processor_rfmp import (
     check_dataset_statistics,
 )
@@ -125,6 +125,9 @@ class RFMPPolicy(PreTrainedPolicy):
         # Training draws come from a generator seeded by (training_seed, update count, process rank), not from the
         # global RNG: a resumed run then draws exactly what the uninterrupted one would have (`_training_generator`).
         self.register_buffer("training_seed", torch.randint(0, 2**62, (), dtype=torch.long))
+        self.checks = InputChecks(
+            config, self.model.action_space, self.model.uses_state, lambda: self.ema_updates.device
+        )
         self.reset()
 
     @classmethod
@@ -190,7 +193,7 @@ class RFMPPolicy(PreTrainedPolicy):
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
         # What has been sent and is still planned, which each new chunk continues.
         # The chunk geometry: the same maps as the geoopt manifold, in fewer tensor operations.
-        self.continuation = ChunkContinuation(self.model.action_space.chunk_geometry, self.config, self._checked_chunk)
+        self.continuation = ChunkContinuation(self.model.action_space.chunk_geometry, self.config, self.checks.chunk)
         self._episode_noise: Tensor | None = None
 
     def supports_rtc(self) -> bool:
@@ -221,12 +224,12 @@ class RFMPPolicy(PreTrainedPolicy):
         """
         if f"{ACTION}_is_pad" not in batch:
             batch = self._gather_windows(batch)
-        self._check_present(batch, (*self.model.observation_keys, ACTION), "batch")
+        self.checks.present(batch, (*self.model.observation_keys, ACTION), "batch")
         for key in (ACTION, *([OBS_STATE] if self.model.uses_state else [])):
-            self._check_on_manifold(key, batch[key])
-        self._check_hemisphere_continuity(batch)
+            self.checks.on_manifold(key, batch[key])
+        self.checks.hemisphere_continuity(batch)
         for key in self.config.image_features:
-            self._check_image(key, batch[key], leading_dims=2)
+            self.checks.image(key, batch[key], leading_dims=2)
         loss = self.model.compute_loss(batch, generator=self._training_generator(batch[ACTION].device))
         return loss, {"flow_matching_loss": loss.item()}
 
@@ -239,7 +242,7 @@ class RFMPPolicy(PreTrainedPolicy):
                 "metadata and `in_memory_windows` on (`lerobot-train` on a state dataset). Load the batch with the "
                 "config's `observation_window` and `action_window` as LeRobot's delta indices instead."
             )
-        self._check_present(batch, (FRAME_INDEX,), "batch")
+        self.checks.present(batch, (FRAME_INDEX,), "batch")
         index = torch.as_tensor(batch[FRAME_INDEX])
         self.in_memory_windows.check_frames(index, batch)
         return {**batch, **self.in_memory_windows.windows(index)}
@@ -280,7 +283,7 @@ class RFMPPolicy(PreTrainedPolicy):
         kept observations are then numbered by it, so that the context gap counts control steps however many of
         them pass between calls (LeRobot's async policy server calls once per received chunk request).
         """
-        left_over = self._checked_left_over(prev_chunk_left_over, self._batch_size(batch), inference_delay)
+        left_over = self.checks.left_over(prev_chunk_left_over, self._batch_size(batch), inference_delay)
         self._observe(batch, frame=self._chunk_frame(batch, left_over))
         chunk = self._predict_from_history(noise)
         return self.continuation.continue_left_over(
@@ -342,62 +345,25 @@ class RFMPPolicy(PreTrainedPolicy):
                 f"{sorted(batch)}): give the policy the state (the LASA environment's --env.obs_type=pixels_agent_pos) "
                 "or pass --policy.start_from_state=false."
             )
-        return [self._as_model_input(OBS_STATE, batch[OBS_STATE])]
-
-    def _checked_chunk(self, chunk: Tensor) -> Tensor:
-        """The chunk the policy returns, after checking that it is finite and on the manifold (once per chunk)."""
-        ok, reason = self.model.action_space.check_point(chunk, self.config.manifold_atol)
-        if not ok:
-            raise RuntimeError(
-                f"The action chunk the policy computed is not on its manifold '{self.config.manifold}': {reason}. "
-                "Its inputs were checked, so the likely cause is the policy itself: weights or normalization "
-                "statistics with NaN or infinite values (a diverged training, or a dataset with non-finite frames), "
-                "or a `noise` base sample far off the base distribution."
-            )
-        return chunk
-
-    def _checked_left_over(self, left_over: Tensor | None, batch_size: int, delay: int) -> Tensor | None:
-        """The left-over chunk as (B, L, D) on the policy's device, without LeRobot's zero padding and cut to the
-        horizon; raises ValueError for a bad delay, shape, or rows off the manifold. A delay past the left-over's
-        end pins only the rows it has."""
-        horizon, action_dim = self.config.horizon, self.model.action_dim
-        if isinstance(delay, bool) or not isinstance(delay, int | np.integer) or not 0 <= delay <= horizon:
-            raise ValueError(
-                f"`inference_delay` must be an integer from 0 to the chunk's horizon {horizon}: the chunk holds "
-                f"{horizon} actions. Got {delay!r}."
-            )
-        if left_over is None:  # nothing to continue: the first chunk, or the queue ran empty
-            return None
-        left_over = torch.as_tensor(left_over).to(device=self.ema_updates.device, dtype=torch.float32)
-        if left_over.ndim == 2:
-            left_over = left_over.unsqueeze(0).expand(batch_size, -1, -1)
-        if left_over.ndim != 3 or left_over.shape[0] != batch_size or left_over.shape[-1] != action_dim:
-            raise ValueError(
-                f"`prev_chunk_left_over` must have shape (steps, {action_dim}) or ({batch_size}, steps, "
-                f"{action_dim}). Got {tuple(left_over.shape)}."
-            )
-        real = (left_over != 0).any(dim=-1).any(dim=0).nonzero()
-        left_over = left_over[:, : int(real[-1]) + 1 if len(real) else 0][:, :horizon]
-        self._check_on_manifold("prev_chunk_left_over", left_over)
-        return left_over
+        return [self.checks.model_input(OBS_STATE, batch[OBS_STATE])]
 
     def _batch_size(self, batch: dict[str, Tensor]) -> int:
-        self._check_present(batch, self.model.observation_keys, "observation")
-        return self._as_model_input(self.model.observation_keys[0], batch[self.model.observation_keys[0]]).shape[0]
+        self.checks.present(batch, self.model.observation_keys, "observation")
+        return self.checks.model_input(self.model.observation_keys[0], batch[self.model.observation_keys[0]]).shape[0]
 
     def _observe(self, batch: dict[str, Tensor], frame: int | None = None) -> None:
         """Encode and keep the observation as frame number `frame`, by default the one after the last kept frame
         (0 for the first); the last kept frame's own number replaces it (the same frame observed again)."""
-        self._check_present(batch, self.model.observation_keys, "observation")
-        batch = {key: self._as_model_input(key, batch[key]) for key in self.model.observation_keys}
+        self.checks.present(batch, self.model.observation_keys, "observation")
+        batch = {key: self.checks.model_input(key, batch[key]) for key in self.model.observation_keys}
         if self.model.uses_state:
             state = batch[OBS_STATE]
             expected = self.config.robot_state_feature.shape[0]
             if state.ndim != 2 or state.shape[-1] != expected:
                 raise ValueError(f"'{OBS_STATE}' must have shape (batch, {expected}). Got {tuple(state.shape)}.")
-            self._check_on_manifold(OBS_STATE, state)
+            self.checks.on_manifold(OBS_STATE, state)
         for key in self.config.image_features:
-            self._check_image(key, batch[key], leading_dims=1)
+            self.checks.image(key, batch[key], leading_dims=1)
         batch_size = batch[self.model.observation_keys[0]].shape[0]
         if self._history and self._history[-1].shape[0] != batch_size:
             raise ValueError(
@@ -411,21 +377,6 @@ class RFMPPolicy(PreTrainedPolicy):
             return
         self._frames.append(frame)
         self._history.append(features)
-
-    def _as_model_input(self, key: str, value) -> Tensor:
-        """An observation as a float32 tensor on the policy's device with a batch dimension: NumPy arrays, other
-        real dtypes and a single unbatched frame (as LeRobot's preprocessor would batch it) are accepted."""
-        if not isinstance(value, Tensor | np.ndarray):
-            raise TypeError(f"'{key}' must be a torch tensor or a NumPy array. Got {type(value).__name__}.")
-        value = torch.as_tensor(value)
-        if value.is_complex() or value.dtype == torch.bool:
-            raise ValueError(f"'{key}' must hold real numbers. Got dtype {value.dtype}.")
-        frame_dims = 1 if key == OBS_STATE else 3
-        if value.ndim == frame_dims:
-            value = value.unsqueeze(0)
-        if value.ndim > 0 and value.shape[0] == 0:
-            raise ValueError(f"'{key}' holds an empty batch: pass at least one observation.")
-        return value.to(device=self.ema_updates.device, dtype=torch.float32)
 
     def _check_config_unchanged(self) -> None:
         """Sampling settings may change between calls; what the networks were built with may not."""
@@ -461,7 +412,7 @@ class RFMPPolicy(PreTrainedPolicy):
         gap = torch.tensor([frames[-1] - frames[i] for i in index], device=history.device)
         context = history[torch.arange(batch_size, device=history.device), index]
         if noise is not None:
-            self._check_noise(noise, batch_size)
+            self.checks.noise(noise, batch_size)
         elif self.config.episode_base_sample:
             if self._episode_noise is None or self._episode_noise.shape[0] != batch_size:
                 self._episode_noise = self.ema_model.sample_base(batch_size, reference)
@@ -469,56 +420,6 @@ class RFMPPolicy(PreTrainedPolicy):
         # Under mixed precision only the image encoder runs in the lower precision, never the solve.
         with torch.autocast(history.device.type, enabled=False):
             return self.ema_model.generate_actions(reference, context, gap, noise=noise)
-
-    def _check_noise(self, noise, batch_size: int) -> None:
-        """A given base sample must be a tensor (B, action_dim) on the manifold, finite."""
-        shape = (batch_size, self.model.action_dim)
-        if not isinstance(noise, Tensor) or tuple(noise.shape) != shape:
-            got = tuple(noise.shape) if isinstance(noise, Tensor) else type(noise).__name__
-            raise ValueError(f"`noise` must be a tensor of shape {shape}, a base sample per batch row. Got {got}.")
-        self._check_on_manifold("noise", noise)
-
-    @staticmethod
-    def _check_present(batch: dict[str, Tensor], keys, what: str) -> None:
-        for key in keys:
-            if key not in batch:
-                raise ValueError(f"The {what} has no '{key}' feature, which RFMP needs. Got keys {sorted(batch)}.")
-
-    def _check_image(self, key: str, value: Tensor, leading_dims: int) -> None:
-        expected = tuple(self.config.image_features[key].shape)
-        if value.ndim != leading_dims + 3 or tuple(value.shape[-3:]) != expected:
-            dims = "(batch, " + ("time, " if leading_dims == 2 else "") + ", ".join(map(str, expected)) + ")"
-            raise ValueError(f"'{key}' must have shape {dims}. Got {tuple(value.shape)}.")
-        if not torch.isfinite(value).all():
-            raise ValueError(f"'{key}' contains NaN or infinite values.")
-
-    def _check_on_manifold(self, key: str, value: Tensor) -> None:
-        ok, reason = self.model.action_space.check_point(value, self.config.manifold_atol)
-        if not ok:
-            raise ValueError(f"'{key}' is not on the manifold '{self.config.manifold}': {reason}.")
-
-    def _check_hemisphere_continuity(self, batch: dict[str, Tensor]) -> None:
-        """Refuse training windows whose unit quaternions change sign from one frame to the next.
-
-        The action window holds consecutive frames; the state window is checked where its frames are consecutive
-        too (`observation_stride` 1: farther apart, a large rotation may give a negative dot product).
-        """
-        action_space = self.model.action_space
-        if not action_space.quaternion_slices:
-            return
-        keys = [ACTION] + ([OBS_STATE] if self.model.uses_state and self.config.observation_stride == 1 else [])
-        for key in keys:
-            flips = action_space.hemisphere_flips(batch[key], batch[f"{key}_is_pad"])
-            if flips.any():
-                row = int(flips.nonzero()[0, 0])
-                episodes = batch.get("episode_index")
-                where = f"episode {int(episodes.flatten()[row])}" if episodes is not None else f"batch row {row}"
-                raise ValueError(
-                    f"The unit quaternions of '{key}' change sign between consecutive frames in {where} (dot product "
-                    "< 0): q and -q are the same orientation, but the flow would learn a half turn of S^3 there. "
-                    "Choose each quaternion's hemisphere continuously in the data: negate q_k where its dot product "
-                    "with q_{k-1} is negative (`lerobot_rfmp.geometry.quaternions.continuous_hemisphere`)."
-                )
 
     def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):
         """The Hub model card of this policy (`lerobot_rfmp.hub.model_card`); LeRobot's push calls it."""

@@ -1,0 +1,130 @@
+"""The checks of what enters and leaves an RFMP policy: observations, base samples, left-overs and training
+windows (each a ValueError naming the input and what is wrong), and every returned chunk."""
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor
+
+from lerobot_rfmp.geometry.action_space import ActionSpace
+
+
+class InputChecks:
+    """The policy's checks, on its config, action space and device.
+
+    Args:
+        config: The policy's `RFMPConfig` (features, horizon, manifold tolerance).
+        action_space: Its `ActionSpace` (point checks and quaternion factors).
+        uses_state: Whether the policy observes `observation.state`.
+        device: Gives the device the policy's tensors are on (it moves with the policy).
+    """
+
+    def __init__(self, config, action_space: ActionSpace, uses_state: bool, device: Callable[[], torch.device]):
+        self.config = config
+        self.action_space = action_space
+        self.uses_state = uses_state
+        self.device = device
+
+    def chunk(self, chunk: Tensor) -> Tensor:
+        """The chunk the policy returns, after checking that it is finite and on the manifold (once per chunk)."""
+        ok, reason = self.action_space.check_point(chunk, self.config.manifold_atol)
+        if not ok:
+            raise RuntimeError(
+                f"The action chunk the policy computed is not on its manifold '{self.config.manifold}': {reason}. "
+                "Its inputs were checked, so the likely cause is the policy itself: weights or normalization "
+                "statistics with NaN or infinite values (a diverged training, or a dataset with non-finite frames), "
+                "or a `noise` base sample far off the base distribution."
+            )
+        return chunk
+
+    def left_over(self, left_over: Tensor | None, batch_size: int, delay: int) -> Tensor | None:
+        """The left-over chunk as (B, L, D) on the policy's device, without LeRobot's zero padding and cut to the
+        horizon; raises ValueError for a bad delay, shape, or rows off the manifold. A delay past the left-over's
+        end pins only the rows it has."""
+        horizon, action_dim = self.config.horizon, self.action_space.dim
+        if isinstance(delay, bool) or not isinstance(delay, int | np.integer) or not 0 <= delay <= horizon:
+            raise ValueError(
+                f"`inference_delay` must be an integer from 0 to the chunk's horizon {horizon}: the chunk holds "
+                f"{horizon} actions. Got {delay!r}."
+            )
+        if left_over is None:  # nothing to continue: the first chunk, or the queue ran empty
+            return None
+        left_over = torch.as_tensor(left_over).to(device=self.device(), dtype=torch.float32)
+        if left_over.ndim == 2:
+            left_over = left_over.unsqueeze(0).expand(batch_size, -1, -1)
+        if left_over.ndim != 3 or left_over.shape[0] != batch_size or left_over.shape[-1] != action_dim:
+            raise ValueError(
+                f"`prev_chunk_left_over` must have shape (steps, {action_dim}) or ({batch_size}, steps, "
+                f"{action_dim}). Got {tuple(left_over.shape)}."
+            )
+        real = (left_over != 0).any(dim=-1).any(dim=0).nonzero()
+        left_over = left_over[:, : int(real[-1]) + 1 if len(real) else 0][:, :horizon]
+        self.on_manifold("prev_chunk_left_over", left_over)
+        return left_over
+
+    def model_input(self, key: str, value) -> Tensor:
+        """An observation as a float32 tensor on the policy's device with a batch dimension: NumPy arrays, other
+        real dtypes and a single unbatched frame (as LeRobot's preprocessor would batch it) are accepted."""
+        if not isinstance(value, Tensor | np.ndarray):
+            raise TypeError(f"'{key}' must be a torch tensor or a NumPy array. Got {type(value).__name__}.")
+        value = torch.as_tensor(value)
+        if value.is_complex() or value.dtype == torch.bool:
+            raise ValueError(f"'{key}' must hold real numbers. Got dtype {value.dtype}.")
+        frame_dims = 1 if key == OBS_STATE else 3
+        if value.ndim == frame_dims:
+            value = value.unsqueeze(0)
+        if value.ndim > 0 and value.shape[0] == 0:
+            raise ValueError(f"'{key}' holds an empty batch: pass at least one observation.")
+        return value.to(device=self.device(), dtype=torch.float32)
+
+    def noise(self, noise, batch_size: int) -> None:
+        """A given base sample must be a tensor (B, action_dim) on the manifold, finite."""
+        shape = (batch_size, self.action_space.dim)
+        if not isinstance(noise, Tensor) or tuple(noise.shape) != shape:
+            got = tuple(noise.shape) if isinstance(noise, Tensor) else type(noise).__name__
+            raise ValueError(f"`noise` must be a tensor of shape {shape}, a base sample per batch row. Got {got}.")
+        self.on_manifold("noise", noise)
+
+    @staticmethod
+    def present(batch: dict[str, Tensor], keys, what: str) -> None:
+        for key in keys:
+            if key not in batch:
+                raise ValueError(f"The {what} has no '{key}' feature, which RFMP needs. Got keys {sorted(batch)}.")
+
+    def image(self, key: str, value: Tensor, leading_dims: int) -> None:
+        expected = tuple(self.config.image_features[key].shape)
+        if value.ndim != leading_dims + 3 or tuple(value.shape[-3:]) != expected:
+            dims = "(batch, " + ("time, " if leading_dims == 2 else "") + ", ".join(map(str, expected)) + ")"
+            raise ValueError(f"'{key}' must have shape {dims}. Got {tuple(value.shape)}.")
+        if not torch.isfinite(value).all():
+            raise ValueError(f"'{key}' contains NaN or infinite values.")
+
+    def on_manifold(self, key: str, value: Tensor) -> None:
+        ok, reason = self.action_space.check_point(value, self.config.manifold_atol)
+        if not ok:
+            raise ValueError(f"'{key}' is not on the manifold '{self.config.manifold}': {reason}.")
+
+    def hemisphere_continuity(self, batch: dict[str, Tensor]) -> None:
+        """Refuse training windows whose unit quaternions change sign from one frame to the next.
+
+        The action window holds consecutive frames; the state window is checked where its frames are consecutive
+        too (`observation_stride` 1: farther apart, a large rotation may give a negative dot product).
+        """
+        action_space = self.action_space
+        if not action_space.quaternion_slices:
+            return
+        keys = [ACTION] + ([OBS_STATE] if self.uses_state and self.config.observation_stride == 1 else [])
+        for key in keys:
+            flips = action_space.hemisphere_flips(batch[key], batch[f"{key}_is_pad"])
+            if flips.any():
+                row = int(flips.nonzero()[0, 0])
+                episodes = batch.get("episode_index")
+                where = f"episode {int(episodes.flatten()[row])}" if episodes is not None else f"batch row {row}"
+                raise ValueError(
+                    f"The unit quaternions of '{key}' change sign between consecutive frames in {where} (dot product "
+                    "< 0): q and -q are the same orientation, but the flow would learn a half turn of S^3 there. "
+                    "Choose each quaternion's hemisphere continuously in the data: negate q_k where its dot product "
+                    "with q_{k-1} is negative (`lerobot_rfmp.geometry.quaternions.continuous_hemisphere`)."
+                )
