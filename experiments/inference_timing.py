@@ -148,8 +148,8 @@ def time_replans(
     """Time several policies' replans (`predict_action_chunk`) in turns, each on its own observation
     (`time_action_chunks`'s preparation, then `warmup` untimed calls): in each of `rounds` rounds every policy makes one
     untimed call, so that its weights are back in the caches after the others' calls, then one timed call. All of them
-    are then timed over the same minutes, under the same load and CPU clock: on a shared machine these drift by up to a
-    factor of 2 over seconds to minutes, and a ratio of timings made one after the other moves with them.
+    are then timed over the same minutes, under the same load and CPU clock: on a shared machine these drift over
+    seconds to minutes, and a ratio of timings made one after the other moves with them.
 
     Args:
         policies: name -> (policy, one frame as for `time_action_chunks`).

@@ -27,7 +27,7 @@ from lerobot_rfmp.policy.modeling_rfmp import RFMPPolicy
 from lerobot_rfmp.robots import LasaRobot, LasaRobotConfig
 from lerobot_rfmp.robots.rtc_left_over import ObservationStepActionQueue, use_observation_step_left_over
 
-FPS = 25  # the inference thread polls every 10 ms: a quarter of a period
+FPS = 25  # a period several times the inference thread's polling interval (`_RTC_IDLE_SLEEP_S` in LeRobot's engine)
 HORIZON, QUEUE_THRESHOLD = 16, 8
 STEPS = 75
 STEP_KEY = "observation.step"
