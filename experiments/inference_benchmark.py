@@ -179,7 +179,7 @@ def measure_batch_sizes(sizes=SIZES, batch_sizes=BATCH_SIZES, repeats: int = 3) 
         with torch.inference_mode():
             for batch_size in batch_sizes:
                 features = torch.zeros(batch_size, model.feature_dim)
-                embedding = model.embed_observation_vector(features, features, torch.ones(batch_size))
+                observation = model.observation_vector(features, features, torch.ones(batch_size))
                 x0 = (
                     model.sample_base(batch_size, features)
                     .repeat(1, config.horizon)
@@ -192,10 +192,10 @@ def measure_batch_sizes(sizes=SIZES, batch_sizes=BATCH_SIZES, repeats: int = 3) 
                         # Past `COMPILED_MAX_BATCH` the policy keeps the tensor path: time the compiled one anyway.
                         config.compiled_sampler = compiled
                         with _compiled_at_any_batch(compiled):
-                            model.sample_chunk(x0, embedding)
+                            model.sample_chunk(x0, observation)
                             start = time.perf_counter()
                             for _ in range(calls):
-                                model.sample_chunk(x0, embedding)
+                                model.sample_chunk(x0, observation)
                         mean_ms = 1000.0 * (time.perf_counter() - start) / calls
                         best[compiled] = min(best.get(compiled, mean_ms), mean_ms)
                 rows.append(

@@ -20,13 +20,14 @@ from torch import Tensor
 
 from lerobot_rfmp.geometry.action_space import ChunkGeometry
 from lerobot_rfmp.geometry.chunk_continuation import blend_toward, prefix_weights, refit_operator, smooth_chunk
-from lerobot_rfmp.policy.compiled_sampler import continue_compiled, runs_compiled
+from lerobot_rfmp.policy.compiled_sampler import continue_compiled, largest_difference, runs_compiled
 
 
 class _Refit(NamedTuple):
-    """A chunk's refit, `smooth_chunk`'s arguments after the chunk and its anchor."""
+    """A chunk's refit: the number of points it continues, then `smooth_chunk`'s arguments after the chunk, its
+    anchor and those points."""
 
-    known: Tensor
+    num_known: int
     steps: tuple[int, ...]
     weights: tuple[float, ...]
     degree: int
@@ -128,7 +129,7 @@ class ChunkContinuation:
                 next chunk continues.
             start_of_motion: Gives what the episode's first chunk continues (the observed state, or nothing).
         """
-        executed = list(self.executed) or start_of_motion()
+        executed = _stacked(list(self.executed) or start_of_motion(), chunk)
         chunk = self.check(self._continue(chunk, self._planned_tail, 0, executed))
         self._planned_tail = chunk[:, executed_rows:]
         return chunk
@@ -151,9 +152,9 @@ class ChunkContinuation:
                 state, or nothing).
         """
         if left_over is None:
-            executed = start_of_motion() if self.last_chunk is None else []
+            executed = _stacked(start_of_motion() if self.last_chunk is None else [], chunk)
         else:
-            executed = list(self._rows_sent_before(left_over).unbind(1))
+            executed = self._rows_sent_before(left_over)
         self.last_chunk = self.check(self._continue(chunk, left_over, delay, executed))
         return self.last_chunk
 
@@ -170,18 +171,22 @@ class ChunkContinuation:
         first: (B, n, D); none (n = 0) if `left_over` is not the end of that chunk."""
         last = self.last_chunk
         sent = 0 if last is None or last.shape[0] != left_over.shape[0] else last.shape[1] - left_over.shape[1]
-        # |difference| <= 1e-6 everywhere (allclose with rtol 0, NaN never close) in four operations, not a dozen.
-        if sent < 1 or not torch.sub(last[:, sent:], left_over).abs_().amax().item() <= 1e-6:
+        if sent < 1 or not self._largest_difference(last[:, sent:], left_over) <= 1e-6:  # NaN: never close
             return left_over[:, :0]
         return last[:, :sent]
 
-    def _continue(self, chunk: Tensor, left_over: Tensor | None, delay: int, executed: list[Tensor]) -> Tensor:
+    def _largest_difference(self, a: Tensor, b: Tensor) -> float:
+        if self._compiled(a):
+            return largest_difference(a, b)
+        return torch.sub(a, b).abs_().amax().item()  # in three operations, not allclose's dozen
+
+    def _continue(self, chunk: Tensor, left_over: Tensor | None, delay: int, executed: Tensor) -> Tensor:
         """The new chunk (B, horizon, D) continuing the previous plan, on the manifold.
 
         Its first rows move along their geodesics toward the left-over's (B, L, D) by the soft mask of the
         schedule (rows before `delay` become the left-over's); then the chunk is refitted by a polynomial, with the
-        jerk penalty, through the last points of the motion executed so far: the `executed` actions (each (B, D),
-        oldest first) followed by the left-over's first `delay` rows, in the tangent space at the last of those.
+        jerk penalty, through the last points of the motion executed so far: the `executed` actions (B, n, D),
+        oldest first, followed by the left-over's first `delay` rows, in the tangent space at the last of those.
         """
         settings = ContinuationSettings.from_config(self.config)
         rows = left_over.shape[1] if left_over is not None else 0
@@ -192,24 +197,27 @@ class ChunkContinuation:
             # Only the last executed points: more would leave the fit no freedom to follow the new chunk (a cubic
             # through four pinned rows is their extrapolation).
             past_steps, jerk_weight = settings.refit_at(delay, covers_left_over=pinned == rows)
-            past = [*executed, *(left_over[:, :pinned].unbind(1) if pinned else ())]
-            past = past[-past_steps:] if past_steps else []
-            known = torch.stack(past, dim=1) if past else chunk[:, :0]
-            steps = tuple(range(pinned + 1 - len(past), pinned + 1))  # row i of the chunk is step i + 1
+            num_known = min(past_steps, executed.shape[1] + pinned)
+            steps = tuple(range(pinned + 1 - num_known, pinned + 1))  # row i of the chunk is step i + 1
             # The rows executed during inference are known: the fit follows the new rows after them.
-            refit = _Refit(known, steps, (settings.past_weight,) * len(steps), settings.degree, pinned, jerk_weight)
+            refit = _Refit(num_known, steps, (settings.past_weight,) * num_known, settings.degree, pinned, jerk_weight)
         if self._compiled(chunk):
             if refit is None:
-                return continue_compiled(chunk, left_over, blend_weights, None, None, pinned, self.manifold)
-            horizon = chunk.shape[1]
-            fit = refit_operator(refit.steps, refit.weights, horizon, refit.degree, refit.fixed_rows, refit.jerk_weight)
-            return continue_compiled(chunk, left_over, blend_weights, refit.known, fit, pinned, self.manifold)
+                return continue_compiled(chunk, left_over, blend_weights, executed, 0, None, pinned, self.manifold)
+            fit = refit_operator(
+                refit.steps, refit.weights, chunk.shape[1], refit.degree, refit.fixed_rows, refit.jerk_weight
+            )
+            return continue_compiled(
+                chunk, left_over, blend_weights, executed, refit.num_known, fit, pinned, self.manifold
+            )
         if rows:
             blended = blend_toward(self.manifold, chunk[:, :rows], left_over, blend_weights)
             chunk = torch.cat([blended, chunk[:, rows:]], 1)
         if refit is not None:
-            anchor = refit.known[:, -1] if refit.known.shape[1] else chunk[:, 0]
-            chunk = smooth_chunk(self.manifold, chunk, anchor, *refit)
+            known = torch.cat([executed, left_over[:, :pinned]], 1) if pinned else executed
+            known = known[:, known.shape[1] - refit.num_known :]
+            anchor = known[:, -1] if refit.num_known else chunk[:, 0]
+            chunk = smooth_chunk(self.manifold, chunk, anchor, known, *refit[1:])
         if pinned:
             chunk = torch.cat([left_over[:, :pinned], chunk[:, pinned:]], dim=1)
         return chunk
@@ -217,3 +225,8 @@ class ChunkContinuation:
     def _compiled(self, chunk: Tensor) -> bool:
         """Whether the continuation runs compiled: `compiled_sampler` on chunks it takes, on a `ChunkGeometry`."""
         return self.config.compiled_sampler and isinstance(self.manifold, ChunkGeometry) and runs_compiled(chunk)
+
+
+def _stacked(actions: list[Tensor], like: Tensor) -> Tensor:
+    """Actions, each (B, D), as one tensor (B, n, D); none: (B, 0, D) of the dtype and device of `like`."""
+    return torch.stack(actions, dim=1) if actions else like[:, :0]

@@ -142,6 +142,10 @@ def _stage(x, direction, h, first_bias, hidden_biases, weights, columns, starts)
 @numba.njit(cache=True, nogil=True)
 def solve_fixed_step(
     x0,
+    observation,
+    condition_weight,
+    condition_bias,
+    first_beta,
     first_biases,
     input_weight,
     hidden_weights,
@@ -153,31 +157,36 @@ def solve_fixed_step(
     columns,
     starts,
 ):
-    """The solve of every row of x0 (N, S) through the steps `step_sizes` (K,) of `method` (`EULER`, `MIDPOINT`,
-    `RK4`), projected onto the sphere blocks at the end; returns (N, S) in float64.
+    """The solve of every row of x0 (N, S), conditioned on its row of `observation` (N, C), through the steps
+    `step_sizes` (K,) of `method` (`EULER`, `MIDPOINT`, `RK4`), projected onto the sphere blocks at the end, computed
+    in float64; returns (N, S) in float32.
 
-    The field at the solver's grid time g: the first layer's biases `first_biases` (G, N, H) with the condition,
-    `input_weight` (S, H), `hidden_weights` (L, H, H) with `hidden_biases` (G, L, H), `output_weight` (H, S) and
-    `output_bias` (S,); step k's stage times are the grid times k * M to k * M + M - 1 (M = 1, 2, 3 by method).
+    The field at the solver's grid time g: the first layer's response to the observation, `condition_bias` +
+    observation @ `condition_weight` (C, H), times `first_beta` (H,), added to its biases `first_biases` (G, H) at
+    the grid's times; `input_weight` (S, H), `hidden_weights` (L, H, H) with `hidden_biases` (G, L, H),
+    `output_weight` (H, S) and `output_bias` (S,); step k's stage times are the grid times k * M to k * M + M - 1
+    (M = 1, 2, 3 by method).
     """
     stages = method + 1
-    result = np.empty(x0.shape)
+    result = np.empty(x0.shape, dtype=np.float32)
     weights = (input_weight, hidden_weights, output_weight, output_bias)
     for row in range(x0.shape[0]):
+        condition = _affine(condition_bias, observation[row], condition_weight) * first_beta
         x = x0[row].astype(np.float64)
         for k in range(step_sizes.shape[0]):
             h = step_sizes[k]
             g = k * stages
-            k1 = _field(x, first_biases[g, row], hidden_biases[g], weights, columns, starts)
+            k1 = _field(x, first_biases[g] + condition, hidden_biases[g], weights, columns, starts)
             if method == EULER:
                 x = _step(x, k1, h, columns, starts)
                 continue
-            k2 = _stage(x, k1, 0.5 * h, first_biases[g + 1, row], hidden_biases[g + 1], weights, columns, starts)
+            middle = first_biases[g + 1] + condition
+            k2 = _stage(x, k1, 0.5 * h, middle, hidden_biases[g + 1], weights, columns, starts)
             if method == MIDPOINT:
                 x = _step(x, k2, h, columns, starts)
                 continue
-            k3 = _stage(x, k2, 0.5 * h, first_biases[g + 1, row], hidden_biases[g + 1], weights, columns, starts)
-            k4 = _stage(x, k3, h, first_biases[g + 2, row], hidden_biases[g + 2], weights, columns, starts)
+            k3 = _stage(x, k2, 0.5 * h, middle, hidden_biases[g + 1], weights, columns, starts)
+            k4 = _stage(x, k3, h, first_biases[g + 2] + condition, hidden_biases[g + 2], weights, columns, starts)
             x = _step(x, k1 + 2.0 * k2 + 2.0 * k3 + k4, h / 6.0, columns, starts)
         _projx(x, columns, starts)
         result[row] = x
@@ -185,15 +194,16 @@ def solve_fixed_step(
 
 
 @numba.njit(cache=True, nogil=True)
-def continue_chunk(chunk, left_over, blend_weights, known, fit, refit, pinned, columns, starts):
-    """The chunk continuation of `policy.chunk_continuation.ChunkContinuation` in float64 for chunks (B, H, D):
-    each of the first L rows moved along its geodesic toward the left-over's (B, L, D) row by its weight
-    `blend_weights` (L,) (1: the left-over's row, 0: unchanged); where `refit`, the rows refitted by the linear map
-    `fit` (H, K + H) of the log maps of the known points (B, K, D) and the rows at the anchor (the last known point,
-    else the first row), unless a log map is not finite; the first `pinned` rows the left-over's. The sphere blocks
-    are those of one action (D,)."""
-    batch, horizon, _ = chunk.shape
-    rows, num_known = left_over.shape[1], known.shape[1]
+def continue_chunk(chunk, left_over, blend_weights, executed, num_known, fit, refit, pinned, columns, starts):
+    """The chunk continuation of `policy.chunk_continuation.ChunkContinuation` for chunks (B, H, D), computed in
+    float64, returned in float32: each of the first L rows moved along its geodesic toward the left-over's
+    (B, L, D) row by its weight `blend_weights` (L,) (1: the left-over's row, 0: unchanged); where `refit`, the
+    rows refitted by the linear map `fit` (H, K + H) of the log maps of the K = `num_known` known points and of the
+    rows at the anchor (the last known point, else the first row), unless a log map is not finite; the first
+    `pinned` rows the left-over's. The known points are the last K of the executed actions (B, n, D) followed by
+    the left-over's first `pinned` rows. The sphere blocks are those of one action (D,)."""
+    batch, horizon, dim = chunk.shape
+    rows, num_executed = left_over.shape[1], executed.shape[1]
     out = chunk.astype(np.float64)
     for b in range(batch):
         for i in range(rows):
@@ -206,21 +216,27 @@ def continue_chunk(chunk, left_over, blend_weights, known, fit, refit, pinned, c
                     x, w * _logmap(x, left_over[b, i].astype(np.float64), columns, starts), columns, starts
                 )
     if refit:
-        anchors = np.empty((batch, out.shape[2]))
-        tangents = np.empty((batch, num_known + horizon, out.shape[2]))
+        first_known = num_executed + pinned - num_known
+        known = np.empty((batch, num_known, dim))
+        for b in range(batch):
+            for j in range(num_known):
+                index = first_known + j
+                known[b, j] = executed[b, index] if index < num_executed else left_over[b, index - num_executed]
+        anchors = np.empty((batch, dim))
+        tangents = np.empty((batch, num_known + horizon, dim))
         for b in range(batch):
             if num_known:
                 anchors[b] = known[b, num_known - 1]
             else:
                 anchors[b] = out[b, 0]
             for j in range(num_known):
-                tangents[b, j] = _logmap(anchors[b], known[b, j].astype(np.float64), columns, starts)
+                tangents[b, j] = _logmap(anchors[b], known[b, j], columns, starts)
             for j in range(horizon):
                 tangents[b, num_known + j] = _logmap(anchors[b], out[b, j], columns, starts)
         if np.all(np.isfinite(tangents)):  # else nothing to fit, as on the tensor path
             for b in range(batch):
                 for r in range(horizon):
-                    fitted = np.zeros(out.shape[2])
+                    fitted = np.zeros(dim)
                     for j in range(num_known + horizon):
                         fitted += fit[r, j] * tangents[b, j]
                     fitted = _proju(anchors[b], fitted, columns, starts)
@@ -228,4 +244,46 @@ def continue_chunk(chunk, left_over, blend_weights, known, fit, refit, pinned, c
     for b in range(batch):
         for i in range(pinned):
             out[b, i] = left_over[b, i]
-    return out
+    return out.astype(np.float32)
+
+
+@numba.njit(cache=True, nogil=True)
+def point_error(points, columns, starts):
+    """How far points (N, D) are from the manifold: infinite where an entry is not finite, else the largest
+    | |block| - 1 | of a sphere block (0 without one). The sphere blocks are those of one point (D,)."""
+    error = 0.0
+    for n in range(points.shape[0]):
+        for d in range(points.shape[1]):
+            if not math.isfinite(points[n, d]):
+                return math.inf
+        for block in range(starts.shape[0] - 1):
+            norm = 0.0
+            for c in columns[starts[block] : starts[block + 1]]:
+                norm += np.float64(points[n, c]) ** 2
+            error = max(error, abs(math.sqrt(norm) - 1.0))
+    return error
+
+
+@numba.njit(cache=True, nogil=True)
+def largest_difference(a, b):
+    """max |a - b| over arrays (B, L, D) of one shape, NaN where an entry of either is NaN (never close)."""
+    largest = 0.0
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            for k in range(a.shape[2]):
+                difference = abs(np.float64(a[i, j, k]) - np.float64(b[i, j, k]))
+                if math.isnan(difference):
+                    return math.nan
+                largest = max(largest, difference)
+    return largest
+
+
+@numba.njit(cache=True, nogil=True)
+def rows_up_to_last_nonzero(x):
+    """The number of rows of x (B, L, D) up to the last one that holds a nonzero entry in some batch row."""
+    for row in range(x.shape[1] - 1, -1, -1):
+        for b in range(x.shape[0]):
+            for d in range(x.shape[2]):
+                if x[b, row, d] != 0:
+                    return row + 1
+    return 0

@@ -62,14 +62,19 @@ def warm_up_compiled_sampler() -> None:
     from lerobot_rfmp.policy import compiled_kernels
 
     empty = np.zeros((0, 1), dtype=np.float32)
+    vector, matrix = np.zeros(1, dtype=np.float32), np.zeros((1, 1), dtype=np.float32)
     compiled_kernels.solve_fixed_step(
         empty,
-        np.zeros((1, 0, 1), dtype=np.float32),
-        np.zeros((1, 1), dtype=np.float32),
+        empty,
+        matrix,
+        vector,
+        vector,
+        matrix,
+        matrix,
         np.zeros((0, 1, 1), dtype=np.float32),
         np.zeros((1, 0, 1), dtype=np.float32),
-        np.zeros((1, 1), dtype=np.float32),
-        np.zeros(1, dtype=np.float32),
+        matrix,
+        vector,
         np.zeros(1, dtype=np.float64),
         0,
         np.zeros(0, dtype=np.int64),
@@ -78,8 +83,11 @@ def warm_up_compiled_sampler() -> None:
     chunks = np.zeros((0, 1, 1), dtype=np.float32)
     no_blocks = (np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64))
     compiled_kernels.continue_chunk(
-        chunks, chunks, np.zeros(0), chunks, np.zeros((1, 0), dtype=np.float32), False, 0, *no_blocks
+        chunks, chunks, np.zeros(0), chunks, 0, np.zeros((1, 0), dtype=np.float32), False, 0, *no_blocks
     )
+    compiled_kernels.point_error(empty, *no_blocks)
+    compiled_kernels.largest_difference(chunks, chunks)
+    compiled_kernels.rows_up_to_last_nonzero(chunks)
 
 
 def solve_compiled(
@@ -93,8 +101,8 @@ def solve_compiled(
     `geometry`, as `ode_solvers.sample_flow` computes it: the chunks (N, horizon, dim), float32, on the manifold.
 
     Args:
-        field: The sampler's field for one observation embedding, prepared for the solve's time grid
-            (`MLPVectorField.condition_on`).
+        field: The sampler's field for one observation vector, prepared for the solve's time grid
+            (`MLPVectorField.condition_on`): the compiled function computes the vector's response itself.
         x0: The base chunks, on the CPU, float32.
         geometry: The action space's chunk geometry (its sphere factors).
         method: "euler", "midpoint" or "rk4".
@@ -102,25 +110,25 @@ def solve_compiled(
     """
     from lerobot_rfmp.policy import compiled_kernels  # numba, on first use only
 
-    flat = x0.reshape(x0.shape[0], -1).contiguous()
     columns, starts = _sphere_blocks(geometry, tuple(x0.shape[1:]))
     chunk = compiled_kernels.solve_fixed_step(
-        flat.numpy(),
-        field.first_biases_at_grid.contiguous().numpy(),
+        _array(x0.reshape(x0.shape[0], -1)),
+        _array(field.observation),
         *_weights_for_kernel(field.folded),
         np.asarray(step_sizes, dtype=np.float64),
         COMPILED_METHODS[method],
         columns,
         starts,
     )
-    return torch.from_numpy(chunk.astype(np.float32)).view_as(x0)
+    return torch.from_numpy(chunk).view_as(x0)
 
 
 def continue_compiled(
     chunk: torch.Tensor,
     left_over: torch.Tensor | None,
     blend_weights: torch.Tensor | None,
-    known: torch.Tensor | None,
+    executed: torch.Tensor,
+    num_known: int,
     fit: torch.Tensor | None,
     pinned: int,
     geometry: ChunkGeometry,
@@ -132,33 +140,66 @@ def continue_compiled(
         chunk: The sampled chunk, on the CPU, float32.
         left_over: The previous plan's rows (B, L, D) to blend toward, or None.
         blend_weights: The previous plan's weight per left-over row (L,) (`prefix_weights`), or None.
-        known: The executed points (B, K, D) the refit continues, or None for no refit.
-        fit: The refit's linear map (horizon, K + horizon) (`refit_operator`), or None for no refit.
+        executed: The actions executed before the left-over (B, n, D), oldest first.
+        num_known: The points the refit continues: the last of the executed actions followed by the left-over's
+            first `pinned` rows.
+        fit: The refit's linear map (horizon, num_known + horizon) (`refit_operator`), or None for no refit.
         pinned: The first rows that become the left-over's.
         geometry: The action space's chunk geometry (its sphere factors).
     """
     from lerobot_rfmp.policy import compiled_kernels  # numba, on first use only
 
     batch, horizon, dim = chunk.shape
-    empty = np.zeros((batch, 0, dim), dtype=np.float32)
     columns, starts = _sphere_blocks(geometry, (1, dim))
     continued = compiled_kernels.continue_chunk(
-        chunk.contiguous().numpy(),
-        empty if left_over is None else left_over.contiguous().numpy(),
+        _array(chunk),
+        np.zeros((batch, 0, dim), dtype=np.float32) if left_over is None else _array(left_over),
         np.zeros(0) if blend_weights is None else blend_weights.numpy(),
-        empty if known is None else known.contiguous().numpy(),
+        _array(executed),
+        num_known,
         np.zeros((horizon, 0), dtype=np.float32) if fit is None else fit.numpy(),
         fit is not None,
         pinned,
         columns,
         starts,
     )
-    return torch.from_numpy(continued.astype(np.float32))
+    return torch.from_numpy(continued)
+
+
+def manifold_error(points: torch.Tensor, geometry: ChunkGeometry) -> float:
+    """How far points (..., D) (on the CPU, float32) are from the manifold, as one compiled function
+    (`compiled_kernels.point_error`): infinite where an entry is not finite, else the largest distance of a sphere
+    factor's norm from 1."""
+    from lerobot_rfmp.policy import compiled_kernels
+
+    dim = points.shape[-1]
+    return compiled_kernels.point_error(_array(points.reshape(-1, dim)), *_sphere_blocks(geometry, (1, dim)))
+
+
+def largest_difference(a: torch.Tensor, b: torch.Tensor) -> float:
+    """max |a - b| of two CPU float32 tensors (B, L, D) of one shape, NaN where either holds NaN."""
+    from lerobot_rfmp.policy import compiled_kernels
+
+    return compiled_kernels.largest_difference(_array(a), _array(b))
+
+
+def rows_up_to_last_nonzero(x: torch.Tensor) -> int:
+    """The rows of x (B, L, D) (on the CPU, float32) up to the last one with a nonzero entry in some batch row."""
+    from lerobot_rfmp.policy import compiled_kernels
+
+    return compiled_kernels.rows_up_to_last_nonzero(_array(x))
+
+
+def _array(tensor: torch.Tensor) -> np.ndarray:
+    """A CPU tensor as a C-contiguous NumPy array (a view where it is contiguous already): the compiled functions
+    are compiled for that layout once."""
+    return tensor.contiguous().numpy()
 
 
 def _weights_for_kernel(folded: FoldedWeights) -> tuple:
-    """(input weight (S, H), hidden weights (L, H, H), hidden biases at the grid (G, L, H), output weight (H, S),
-    output bias (S,)) as contiguous float32 arrays."""
+    """(condition weight (C, H), condition bias (H,), first slope (H,), first biases at the grid (G, H), input
+    weight (S, H), hidden weights (L, H, H), hidden biases at the grid (G, L, H), output weight (H, S), output bias
+    (S,)) as contiguous float32 arrays."""
     if folded not in _kernel_weights:
         hidden_dim = folded.first_beta.shape[0]
         hidden = [weight for weight, _, _ in folded.layers[1:]]
@@ -166,6 +207,10 @@ def _weights_for_kernel(folded: FoldedWeights) -> tuple:
             torch.stack(biases) if biases else torch.zeros(0, hidden_dim) for biases in folded.hidden_biases_at_times
         ]
         arrays = (
+            folded.condition_weight.T,
+            folded.condition_bias,
+            folded.first_beta,
+            folded.first_biases_at_times[:, 0],
             folded.layers[0][0],
             torch.stack(hidden) if hidden else torch.zeros(0, hidden_dim, hidden_dim),
             torch.stack(hidden_biases),

@@ -9,6 +9,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor
 
 from lerobot_rfmp.geometry.action_space import ActionSpace
+from lerobot_rfmp.policy.compiled_sampler import manifold_error, rows_up_to_last_nonzero, runs_compiled
 
 
 class InputChecks:
@@ -68,8 +69,8 @@ class InputChecks:
 
     def chunk(self, chunk: Tensor) -> Tensor:
         """The chunk the policy returns, after checking that it is finite and on the manifold (once per chunk)."""
-        ok, reason = self.action_space.check_point(chunk, self.config.manifold_atol)
-        if not ok:
+        reason = self._off_manifold(chunk)
+        if reason is not None:
             raise RuntimeError(
                 f"The action chunk the policy computed is not on its manifold '{self.config.manifold}': {reason}. "
                 "Its inputs were checked, so the likely cause is the policy itself: weights or normalization "
@@ -110,10 +111,15 @@ class InputChecks:
                 f"`prev_chunk_left_over` must have shape (steps, {action_dim}) or ({batch_size}, steps, "
                 f"{action_dim}). Got {tuple(left_over.shape)}."
             )
-        real = (left_over != 0).any(dim=-1).any(dim=0).nonzero()
-        left_over = left_over[:, : int(real[-1]) + 1 if len(real) else 0][:, :horizon]
+        left_over = left_over[:, : min(self._rows_up_to_last_nonzero(left_over), horizon)]
         self.on_manifold("prev_chunk_left_over", left_over)
         return left_over
+
+    def _rows_up_to_last_nonzero(self, left_over: Tensor) -> int:
+        if self._compiled(left_over):
+            return rows_up_to_last_nonzero(left_over)
+        real = (left_over != 0).any(dim=-1).any(dim=0).nonzero()
+        return int(real[-1]) + 1 if len(real) else 0
 
     def model_input(self, key: str, value) -> Tensor:
         """An observation as a float32 tensor on the policy's device with a batch dimension: NumPy arrays, other
@@ -162,9 +168,20 @@ class InputChecks:
 
     def on_manifold(self, key: str, value: Tensor) -> None:
         """Raise ValueError naming `key` unless `value` (..., D) is finite and on the manifold to `manifold_atol`."""
-        ok, reason = self.action_space.check_point(value, self.config.manifold_atol)
-        if not ok:
+        reason = self._off_manifold(value)
+        if reason is not None:
             raise ValueError(f"'{key}' is not on the manifold '{self.config.manifold}': {reason}.")
+
+    def _off_manifold(self, value: Tensor) -> str | None:
+        """What is wrong with points (..., D): None where they are finite and on the manifold to `manifold_atol`.
+        With the compiled sampler one compiled function tells points that pass; the tensor check tells the rest."""
+        atol = self.config.manifold_atol
+        if self._compiled(value) and manifold_error(value, self.action_space.chunk_geometry) <= atol:
+            return None
+        return self.action_space.check_point(value, atol)[1]
+
+    def _compiled(self, value: Tensor) -> bool:
+        return self.config.compiled_sampler and runs_compiled(value)
 
     def hemisphere_continuity(self, batch: dict[str, Tensor]) -> None:
         """Refuse training windows whose unit quaternions change sign from one frame to the next.

@@ -460,10 +460,15 @@ class RFMPModel(nn.Module):
         noise = manifold.proju(states, self.config.state_noise_std * noise)
         return manifold.expmap(states, noise)
 
-    def embed_observation_vector(self, reference: Tensor, context: Tensor, gap: Tensor) -> Tensor:
-        """The observation vector o = [reference, context, gap / context_window] through the field's first layer."""
+    def observation_vector(self, reference: Tensor, context: Tensor, gap: Tensor) -> Tensor:
+        """The observation vector o = [reference, context, gap / context_window] (B, condition_dim) the field is
+        conditioned on, from the features (B, F) of the reference and the context observation and their gap (B,)."""
         gap_feature = (gap.float() / self.config.context_window).unsqueeze(-1)
-        return self.vector_field.embed_condition(torch.cat([reference, context, gap_feature], dim=-1))
+        return torch.cat([reference, context, gap_feature], dim=-1)
+
+    def embed_observation_vector(self, reference: Tensor, context: Tensor, gap: Tensor) -> Tensor:
+        """The observation vector (`observation_vector`) through the field's first layer (B, hidden_dim)."""
+        return self.vector_field.embed_condition(self.observation_vector(reference, context, gap))
 
     def velocity(self, x: Tensor, t: Tensor, observation_embedding: Tensor) -> Tensor:
         """The field at chunks x (N, horizon, D) and times t (N,), projected onto the tangent space at x."""
@@ -534,26 +539,27 @@ class RFMPModel(nn.Module):
         if noise is None:
             noise = self.sample_base(batch_size, reference)
         x0 = noise.unsqueeze(1).expand(-1, self.config.horizon, -1)  # a view: a repeat costs several operations
-        return self.sample_chunk(x0, self.embed_observation_vector(reference, context, gap), return_trajectory)
+        return self.sample_chunk(x0, self.observation_vector(reference, context, gap), return_trajectory)
 
-    def sample_chunk(self, x0: Tensor, embedding: Tensor, return_trajectory: bool = False) -> Tensor:
+    def sample_chunk(self, x0: Tensor, observation: Tensor, return_trajectory: bool = False) -> Tensor:
         """The chunk (B, horizon, action_dim) the flow takes the base chunk x0 (B, horizon, action_dim) to, for the
-        observation embedding (B, hidden_dim) (`embed_observation_vector`); or its trajectory (`generate_actions`)."""
+        observation vector (B, condition_dim) (`observation_vector`); or its trajectory (`generate_actions`)."""
         # The solver hands its time grid to the field, which prepares its time-dependent terms for it.
         compiled = self.config.compiled_sampler and compiled_solve_applies(x0, self.config.ode_solver)
         return self.action_space.sample_flow(
-            lambda times: self.vector_field.condition_on(embedding, times),
+            lambda times: self.vector_field.condition_on(observation, times),
             x0,
             self.config,
             return_trajectory,
             solve_compiled if compiled else None,
         )
 
-    def reference_sample_chunk(self, x0: Tensor, embedding: Tensor, return_trajectory: bool = False) -> Tensor:
+    def reference_sample_chunk(self, x0: Tensor, observation: Tensor, return_trajectory: bool = False) -> Tensor:
         """`sample_chunk` by the general solver (`ode_solvers.solve_flow`) on the field's training forward
         (`velocity`) and geoopt's manifold: the reference that the sampler is tested and timed against."""
         cfg = self.config
         manifold = self.action_space.manifold
+        embedding = self.vector_field.embed_condition(observation)
 
         def field(t, x: Tensor) -> Tensor:
             return self.velocity(x, torch.full(x.shape[:1], float(t), device=x.device, dtype=x.dtype), embedding)

@@ -62,7 +62,7 @@ class MLPVectorField(nn.Module):
         It is constant during one ODE solve, so the sampler computes it once per chunk instead of once per step.
         """
         first = self.layers[0].linear
-        return F.linear(condition, first.weight[:, self.state_dim + 1 :], first.bias)
+        return F.linear(condition, *condition_weights(first, self.state_dim))
 
     def forward(self, x: torch.Tensor, t: torch.Tensor, condition_embedding: torch.Tensor) -> torch.Tensor:
         """x: (N, state_dim), t: (N, 1), condition_embedding: (N, hidden_dim) from `embed_condition`."""
@@ -75,11 +75,11 @@ class MLPVectorField(nn.Module):
             h = activation(layer(h, t))
         return self.output(h)
 
-    def condition_on(self, condition_embedding: torch.Tensor, times: Sequence[float] = ()) -> "ConditionedVectorField":
-        """The field for one observation embedding (N, hidden_dim) at times shared by the batch, for the sampler;
+    def condition_on(self, condition: torch.Tensor, times: Sequence[float] = ()) -> "ConditionedVectorField":
+        """The field for one observation vector (N, condition_dim) at times shared by the batch, for the sampler;
         the biases at `times` (the solver's time grid, `ode_solvers.time_grid`) are computed in advance, all at once,
         and found by their index in `times` (`ConditionedVectorField.at_grid`)."""
-        return ConditionedVectorField(self._folded_weights(tuple(times)), condition_embedding)
+        return ConditionedVectorField(self._folded_weights(tuple(times)), condition)
 
     def _folded_weights(self, times: tuple[float, ...]) -> "FoldedWeights":
         # Inference folds once and reuses it until a parameter changes: an optimizer step, an EMA update or
@@ -94,6 +94,12 @@ class MLPVectorField(nn.Module):
         if self._folded_cache is None or self._folded_cache[0] != key:
             self._folded_cache = (key, FoldedWeights(self, times))
         return self._folded_cache[1]
+
+
+def condition_weights(first: nn.Linear, state_dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The weight (hidden_dim, condition_dim) and bias of the first layer's response to the observation vector,
+    whose inputs come after the state's `state_dim` and the time's."""
+    return first.weight[:, state_dim + 1 :], first.bias
 
 
 class FoldedWeights:
@@ -123,6 +129,8 @@ class FoldedWeights:
                 weight = weight / betas[i - 1].unsqueeze(-1)  # undo the previous layer's beta on its output
             self.layers.append((weight * beta, bias * beta, time_weight * beta))
         self.first_beta = betas[0]
+        # The condition's part of the first layer, with the layer's bias (`embed_condition`), not folded.
+        self.condition_weight, self.condition_bias = condition_weights(first.linear, state_dim)
         self.output = (field.output.weight.T / betas[-1].unsqueeze(-1), field.output.bias)
         self.times = times
         grid = torch.tensor(times, dtype=self.first_beta.dtype, device=self.first_beta.device).view(-1, 1)
@@ -143,12 +151,19 @@ class FoldedWeights:
 
 
 class ConditionedVectorField:
-    """The sampler's field for one observation embedding (N, hidden_dim): `FoldedWeights` plus the condition,
-    added to the first layer's bias at every prepared time in one operation per chunk."""
+    """The sampler's field for one observation vector (N, condition_dim): `FoldedWeights` plus the condition's
+    response, added to the first layer's bias at every prepared time in one operation per chunk. The compiled
+    sampler reads the observation vector itself and computes the response in its own code."""
 
-    def __init__(self, folded: FoldedWeights, condition_embedding: torch.Tensor):
+    def __init__(self, folded: FoldedWeights, observation: torch.Tensor):
         self.folded = folded
-        self.condition = condition_embedding * folded.first_beta
+        self.observation = observation
+
+    @functools.cached_property
+    def condition(self) -> torch.Tensor:
+        """The first layer's response to the observation (N, hidden_dim), its bias in it, times the first slope."""
+        folded = self.folded
+        return F.linear(self.observation, folded.condition_weight, folded.condition_bias) * folded.first_beta
 
     @functools.cached_property  # on the first call at a prepared time: dopri5 calls at other times only
     def first_biases_at_grid(self) -> torch.Tensor:

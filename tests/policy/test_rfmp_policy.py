@@ -274,7 +274,7 @@ def test_the_sampler_s_conditioned_field_equals_the_training_forward():
         activation.beta.data[i] = 0.0
     x, condition = torch.randn(6, 16), torch.randn(6, 9)
     embedding = field.embed_condition(condition)
-    conditioned = field.condition_on(embedding, times=(0.0, 0.35))
+    conditioned = field.condition_on(condition, times=(0.0, 0.35))
     for index, t in enumerate((0.0, 0.35)):  # the prepared times, named by their index
         expected = field(x, torch.full((6, 1), t), embedding)
         torch.testing.assert_close(conditioned.at_grid(x, index), expected, atol=1e-5, rtol=1e-5)
@@ -291,15 +291,15 @@ def test_the_sampler_s_folded_weights_follow_every_parameter_update():
     def sampled_and_expected():
         with torch.no_grad():
             embedding = field.embed_condition(condition)
-            sampled = field.condition_on(embedding, times=(0.5,)).at_grid(x, 0)
+            sampled = field.condition_on(condition, times=(0.5,)).at_grid(x, 0)
             return sampled, field(x, torch.full((2, 1), 0.5), embedding)
 
     first, expected = sampled_and_expected()
     torch.testing.assert_close(first, expected, atol=1e-5, rtol=1e-5)
     with torch.no_grad():  # folded once, reused while nothing changes
         assert (
-            field.condition_on(torch.zeros(2, 32), (0.5,)).folded
-            is field.condition_on(torch.zeros(2, 32), (0.5,)).folded
+            field.condition_on(torch.zeros(2, 9), (0.5,)).folded
+            is field.condition_on(torch.zeros(2, 9), (0.5,)).folded
         )
     optimizer = torch.optim.Adam(field.parameters(), lr=0.1)
     field(x, torch.full((2, 1), 0.5), field.embed_condition(condition)).square().sum().backward()

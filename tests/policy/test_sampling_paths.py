@@ -81,11 +81,11 @@ def test_the_compiled_sampler_follows_the_stable_flow_s_clock(manifold, solver, 
     reference, context = states_on(manifold, (2, 3), "cpu").unbind(0)
     x0 = model.sample_base(3, reference).repeat(1, model.config.horizon).view(3, model.config.horizon, -1)
     with torch.no_grad():
-        embedding = model.embed_observation_vector(reference, context, torch.tensor([1, 3, 4]))
+        observation = model.observation_vector(reference, context, torch.tensor([1, 3, 4]))
         chunks = {}
         for compiled in (False, True):
             policy.config.compiled_sampler = compiled
-            chunks[compiled] = model.sample_chunk(x0, embedding)
+            chunks[compiled] = model.sample_chunk(x0, observation)
     assert model.action_space.flow_clock(policy.config) is not None
     torch.testing.assert_close(chunks[True], chunks[False], atol=1e-6, rtol=0)
 
@@ -105,9 +105,9 @@ def test_the_sampler_s_trajectory_is_the_reference_path_s(manifold, device):
     reference, context = states_on(manifold, (2, 2), device).unbind(0)
     x0 = model.sample_base(2, reference).repeat(1, model.config.horizon).view(2, model.config.horizon, -1)
     with torch.no_grad():
-        embedding = model.embed_observation_vector(reference, context, torch.tensor([1, 3], device=device))
-        sampled = model.sample_chunk(x0, embedding, return_trajectory=True)
-        expected = model.reference_sample_chunk(x0, embedding, return_trajectory=True)
+        observation = model.observation_vector(reference, context, torch.tensor([1, 3], device=device))
+        sampled = model.sample_chunk(x0, observation, return_trajectory=True)
+        expected = model.reference_sample_chunk(x0, observation, return_trajectory=True)
     assert sampled.shape == (model.config.ode_steps + 1, 2, model.config.horizon, SPECS[manifold])
     torch.testing.assert_close(sampled, expected, atol=1e-6, rtol=0)
 
