@@ -298,8 +298,7 @@ def test_the_sampler_s_folded_weights_follow_every_parameter_update():
     torch.testing.assert_close(first, expected, atol=1e-5, rtol=1e-5)
     with torch.no_grad():  # folded once, reused while nothing changes
         assert (
-            field.condition_on(torch.zeros(2, 9), (0.5,)).folded
-            is field.condition_on(torch.zeros(2, 9), (0.5,)).folded
+            field.condition_on(torch.zeros(2, 9), (0.5,)).folded is field.condition_on(torch.zeros(2, 9), (0.5,)).folded
         )
     optimizer = torch.optim.Adam(field.parameters(), lr=0.1)
     field(x, torch.full((2, 1), 0.5), field.embed_condition(condition)).square().sum().backward()

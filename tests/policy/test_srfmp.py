@@ -181,7 +181,9 @@ def test_a_trained_stable_field_stays_on_the_support_when_integrated_past_t_one(
         distances = {}
         for integration_time in (1.0, 3.0):
             chunks = space.sample_flow(
-                lambda times: field.condition_on(observation, times), x0, sampler_settings("euler", 10, integration_time)
+                lambda times: field.condition_on(observation, times),
+                x0,
+                sampler_settings("euler", 10, integration_time),
             )
             assert space.check_point(chunks, atol=1e-5) == (True, None)
             distances[integration_time] = space.manifold.dist(chunks, support[condition].unsqueeze(1).expand_as(chunks))
