@@ -10,6 +10,7 @@ executed before the chunk arrives (`continue_left_over`). A client that counts o
 it calls (LeRobot 0.6.1's engine: `lerobot_rfmp.robots.rtc_left_over`).
 """
 
+import functools
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -21,6 +22,19 @@ from torch import Tensor
 from lerobot_rfmp.geometry.action_space import ChunkGeometry
 from lerobot_rfmp.geometry.chunk_continuation import blend_toward, prefix_weights, refit_operator, smooth_chunk
 from lerobot_rfmp.policy.compiled_sampler import continue_compiled, largest_difference, runs_compiled
+
+
+class _Plan(NamedTuple):
+    """How a chunk continues the previous plan in one situation (`_plan`)."""
+
+    pinned: int
+    """The first rows that become the left-over's (executed during inference)."""
+    blend_weights: Tensor | None
+    """The previous plan's weight per left-over row, or None without a left-over."""
+    refit: "_Refit | None"
+    """The refit, or None without one."""
+    fit: Tensor | None
+    """The refit's linear map (`refit_operator`), or None without a refit."""
 
 
 class _Refit(NamedTuple):
@@ -188,30 +202,16 @@ class ChunkContinuation:
         jerk penalty, through the last points of the motion executed so far: the `executed` actions (B, n, D),
         oldest first, followed by the left-over's first `delay` rows, in the tangent space at the last of those.
         """
-        settings = ContinuationSettings.from_config(self.config)
         rows = left_over.shape[1] if left_over is not None else 0
-        pinned = min(delay, rows)  # rows executed during inference
-        blend_weights = prefix_weights(delay, rows, rows, settings.schedule) if rows else None
-        refit = None
-        if settings.degree is not None:
-            # Only the last executed points: more would leave the fit no freedom to follow the new chunk (a cubic
-            # through four pinned rows is their extrapolation).
-            past_steps, jerk_weight = settings.refit_at(delay, covers_left_over=pinned == rows)
-            num_known = min(past_steps, executed.shape[1] + pinned)
-            steps = tuple(range(pinned + 1 - num_known, pinned + 1))  # row i of the chunk is step i + 1
-            # The rows executed during inference are known: the fit follows the new rows after them.
-            refit = _Refit(num_known, steps, (settings.past_weight,) * num_known, settings.degree, pinned, jerk_weight)
+        plan = _plan(ContinuationSettings.from_config(self.config), delay, rows, executed.shape[1], chunk.shape[1])
+        pinned, refit = plan.pinned, plan.refit
         if self._compiled(chunk):
-            if refit is None:
-                return continue_compiled(chunk, left_over, blend_weights, executed, 0, None, pinned, self.manifold)
-            fit = refit_operator(
-                refit.steps, refit.weights, chunk.shape[1], refit.degree, refit.fixed_rows, refit.jerk_weight
-            )
+            num_known = refit.num_known if refit is not None else 0
             return continue_compiled(
-                chunk, left_over, blend_weights, executed, refit.num_known, fit, pinned, self.manifold
+                chunk, left_over, plan.blend_weights, executed, num_known, plan.fit, pinned, self.manifold
             )
         if rows:
-            blended = blend_toward(self.manifold, chunk[:, :rows], left_over, blend_weights)
+            blended = blend_toward(self.manifold, chunk[:, :rows], left_over, plan.blend_weights)
             chunk = torch.cat([blended, chunk[:, rows:]], 1)
         if refit is not None:
             known = torch.cat([executed, left_over[:, :pinned]], 1) if pinned else executed
@@ -230,3 +230,22 @@ class ChunkContinuation:
 def _stacked(actions: list[Tensor], like: Tensor) -> Tensor:
     """Actions, each (B, D), as one tensor (B, n, D); none: (B, 0, D) of the dtype and device of `like`."""
     return torch.stack(actions, dim=1) if actions else like[:, :0]
+
+
+@functools.cache  # a policy meets a handful of situations
+def _plan(settings: ContinuationSettings, delay: int, rows: int, num_executed: int, horizon: int) -> _Plan:
+    """The continuation of a chunk of `horizon` rows after `num_executed` executed actions and a left-over of
+    `rows` rows at an inference delay `delay`."""
+    pinned = min(delay, rows)  # rows executed during inference
+    blend_weights = prefix_weights(delay, rows, rows, settings.schedule) if rows else None
+    if settings.degree is None:
+        return _Plan(pinned, blend_weights, None, None)
+    # Only the last executed points: more would leave the fit no freedom to follow the new chunk (a cubic through
+    # four pinned rows is their extrapolation).
+    past_steps, jerk_weight = settings.refit_at(delay, covers_left_over=pinned == rows)
+    num_known = min(past_steps, num_executed + pinned)
+    steps = tuple(range(pinned + 1 - num_known, pinned + 1))  # row i of the chunk is step i + 1
+    # The rows executed during inference are known: the fit follows the new rows after them.
+    refit = _Refit(num_known, steps, (settings.past_weight,) * num_known, settings.degree, pinned, jerk_weight)
+    fit = refit_operator(steps, refit.weights, horizon, settings.degree, pinned, jerk_weight)
+    return _Plan(pinned, blend_weights, refit, fit)

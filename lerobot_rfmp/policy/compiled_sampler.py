@@ -59,7 +59,7 @@ def compiled_solve_applies(x0: torch.Tensor, method: str) -> bool:
 def warm_up_compiled_sampler() -> None:
     """Import numba and load (or, on a machine's first use, compile) the compiled solve and continuation now, so
     that the first chunk of a real-time loop does not wait for them."""
-    from lerobot_rfmp.policy import compiled_kernels
+    compiled_kernels = _kernels()
 
     empty = np.zeros((0, 1), dtype=np.float32)
     vector, matrix = np.zeros(1, dtype=np.float32), np.zeros((1, 1), dtype=np.float32)
@@ -108,7 +108,7 @@ def solve_compiled(
         method: "euler", "midpoint" or "rk4".
         step_sizes: The solve's step sizes (`ode_solvers.fixed_step_schedule`).
     """
-    from lerobot_rfmp.policy import compiled_kernels  # numba, on first use only
+    compiled_kernels = _kernels()
 
     columns, starts = _sphere_blocks(geometry, tuple(x0.shape[1:]))
     chunk = compiled_kernels.solve_fixed_step(
@@ -147,7 +147,7 @@ def continue_compiled(
         pinned: The first rows that become the left-over's.
         geometry: The action space's chunk geometry (its sphere factors).
     """
-    from lerobot_rfmp.policy import compiled_kernels  # numba, on first use only
+    compiled_kernels = _kernels()
 
     batch, horizon, dim = chunk.shape
     columns, starts = _sphere_blocks(geometry, (1, dim))
@@ -170,7 +170,7 @@ def manifold_error(points: torch.Tensor, geometry: ChunkGeometry) -> float:
     """How far points (..., D) (on the CPU, float32) are from the manifold, as one compiled function
     (`compiled_kernels.point_error`): infinite where an entry is not finite, else the largest distance of a sphere
     factor's norm from 1."""
-    from lerobot_rfmp.policy import compiled_kernels
+    compiled_kernels = _kernels()
 
     dim = points.shape[-1]
     return compiled_kernels.point_error(_array(points.reshape(-1, dim)), *_sphere_blocks(geometry, (1, dim)))
@@ -178,14 +178,14 @@ def manifold_error(points: torch.Tensor, geometry: ChunkGeometry) -> float:
 
 def largest_difference(a: torch.Tensor, b: torch.Tensor) -> float:
     """max |a - b| of two CPU float32 tensors (B, L, D) of one shape, NaN where either holds NaN."""
-    from lerobot_rfmp.policy import compiled_kernels
+    compiled_kernels = _kernels()
 
     return compiled_kernels.largest_difference(_array(a), _array(b))
 
 
 def rows_up_to_last_nonzero(x: torch.Tensor) -> int:
     """The rows of x (B, L, D) (on the CPU, float32) up to the last one with a nonzero entry in some batch row."""
-    from lerobot_rfmp.policy import compiled_kernels
+    compiled_kernels = _kernels()
 
     return compiled_kernels.rows_up_to_last_nonzero(_array(x))
 
@@ -219,6 +219,15 @@ def _weights_for_kernel(folded: FoldedWeights) -> tuple:
         )
         _kernel_weights[folded] = tuple(np.ascontiguousarray(array.detach().float().numpy()) for array in arrays)
     return _kernel_weights[folded]
+
+
+@functools.cache
+def _kernels():
+    """The compiled functions' module: numba is imported on first use only (an import statement costs a
+    microsecond at every call)."""
+    from lerobot_rfmp.policy import compiled_kernels
+
+    return compiled_kernels
 
 
 @functools.cache  # one per action space and chunk shape

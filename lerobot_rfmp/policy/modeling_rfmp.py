@@ -10,6 +10,7 @@ and `config_changes.ConfigChangeCheck` the config's settings against those the p
 import contextvars
 import copy
 from collections import deque
+from contextlib import nullcontext
 from pathlib import Path
 
 import torch
@@ -354,8 +355,11 @@ class RFMPPolicy(PreTrainedPolicy):
         self.config_changes.check()
         reference, context, gap = self.history.draw_context()
         noise = self.base_sample.for_chunk(noise, reference)
-        # Under mixed precision only the image encoder runs in the lower precision, never the solve.
-        with torch.autocast(reference.device.type, enabled=False):
+        # Under mixed precision only the image encoder runs in the lower precision, never the solve (entering a
+        # context costs microseconds: only where autocast is on).
+        device = reference.device.type
+        without_autocast = torch.autocast(device, enabled=False) if torch.is_autocast_enabled(device) else nullcontext()
+        with without_autocast:
             return self.ema_model.generate_actions(reference, context, gap, noise=noise)
 
     def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):

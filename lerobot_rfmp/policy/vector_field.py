@@ -88,9 +88,10 @@ class MLPVectorField(nn.Module):
         if torch.is_grad_enabled():
             return FoldedWeights(self, times)
         parameters = [p for module in self._parameter_holders for p in module._parameters.values() if p is not None]
-        if any(parameter.is_inference() for parameter in parameters):
+        try:
+            key = (times, *((parameter.data_ptr(), parameter._version) for parameter in parameters))
+        except RuntimeError:  # an inference tensor: it has no version
             return FoldedWeights(self, times)
-        key = (times, *((parameter.data_ptr(), parameter._version) for parameter in parameters))
         if self._folded_cache is None or self._folded_cache[0] != key:
             self._folded_cache = (key, FoldedWeights(self, times))
         return self._folded_cache[1]

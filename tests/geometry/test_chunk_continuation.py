@@ -216,17 +216,41 @@ def test_select_action_continues_the_executed_motion_on_the_manifold():
         ({"prev_chunk_left_over": torch.zeros(3, 4, 3)}, r"must have shape .* Got \(3, 4, 3\)"),
         (
             {"prev_chunk_left_over": torch.tensor([[0.0, 0.0, 2.0]])},
-            "'prev_chunk_left_over' is not on the manifold 'sphere'",
+            "'prev_chunk_left_over' is not on the manifold 'sphere': its sphere part",
         ),
+        (
+            {"prev_chunk_left_over": torch.tensor([[0.0, 0.0, 1.0], [float("nan"), 0.0, 1.0], [0.0, 0.0, 0.0]])},
+            "'prev_chunk_left_over' is not on the manifold 'sphere': it contains NaN",
+        ),
+        ({"state": float("inf")}, "'observation.state' is not on the manifold 'sphere': it contains NaN or infinite"),
+        ({"state": 1.01}, "'observation.state' is not on the manifold 'sphere': its sphere part"),
         ({"inference_delay": 17, "prev_chunk_left_over": torch.eye(3)}, "from 0 to the chunk's horizon 16"),
         ({"inference_delay": -1}, "from 0 to the chunk's horizon 16: .* Got -1"),
         ({"inference_delay": 1.5}, "must be an integer"),
     ],
 )
-def test_bad_real_time_chunking_input_is_refused(kwargs, message):
-    policy = RFMPPolicy(config_on("sphere", 3))
+@pytest.mark.parametrize("compiled", [False, True])  # the compiled checks refuse what the tensor checks refuse
+def test_bad_real_time_chunking_input_is_refused(kwargs, message, compiled):
+    policy = RFMPPolicy(config_on("sphere", 3, compiled_sampler=compiled)).eval()
+    batch, kwargs = observation("sphere", 3), dict(kwargs)
+    if "state" in kwargs:
+        batch[OBS_STATE][1] *= kwargs.pop("state")
     with pytest.raises(ValueError, match=message):
-        policy.predict_action_chunk(observation("sphere", 3), **kwargs)
+        policy.predict_action_chunk(batch, **kwargs)
+
+
+@pytest.mark.parametrize("spec,dim", SPACES)
+def test_the_compiled_checks_trim_a_padded_left_over_as_the_tensor_checks_do(spec, dim):
+    chunks = {}
+    for compiled in (False, True):
+        torch.manual_seed(0)
+        policy = RFMPPolicy(config_on(spec, dim, compiled_sampler=compiled)).eval()
+        left_over = policy.predict_action_chunk(observation(spec, dim))[:, 4:10]
+        padded = torch.cat([left_over, torch.zeros(2, 3, dim)], dim=1)  # LeRobot pads to the execution horizon
+        batch = observation(spec, dim, seed=1)
+        chunks[compiled] = policy.predict_action_chunk(batch, inference_delay=2, prev_chunk_left_over=padded)
+        assert policy.checks.left_over(padded, 2, 2).shape == left_over.shape
+    torch.testing.assert_close(chunks[True], chunks[False], atol=1e-6, rtol=0)
 
 
 @pytest.mark.parametrize(
