@@ -25,6 +25,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 from experiments.definitions import CONFIGS_DIR
 from experiments.inference_timing import CONTINUED_DELAY, CONTINUED_LEFT_OVER_START, time_replans
+from lerobot_rfmp.geometry.action_space import ActionSpace
 from lerobot_rfmp.policy.compiled_sampler import COMPILED_MAX_BATCH
 from lerobot_rfmp.policy.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.policy.modeling_rfmp import RFMPPolicy
@@ -114,10 +115,8 @@ def make_diffusion(size: Size, horizon: int):
 def observation(size: Size) -> dict[str, torch.Tensor]:
     """One frame at batch size 1, on the manifold: the state at the origin, sphere factors at their pole."""
     state = torch.zeros(1, size.state_dim)
-    if size.manifold == "sphere":
-        state[0, -1] = 1.0
-    elif "sphere" in size.manifold:
-        state[0, 6] = 1.0  # the pose's unit quaternion (qw, qx, qy, qz) = (0, 0, 0, 1)
+    for part in ActionSpace(size.manifold, size.state_dim).chunk_geometry.sphere_parts:
+        state[0, part.stop - 1] = 1.0  # on the pose's S^3: the unit quaternion (qw, qx, qy, qz) = (0, 0, 0, 1)
     return {OBS_STATE: state, OBS_ENV_STATE: state.clone()}
 
 
