@@ -10,7 +10,9 @@ environment by `experiments.evaluation` give the DTWD to the demonstration a rol
 `time_prediction_step` the time of one replan (`predict_action_chunk` at batch size 1). On the S^2 datasets SRFMP is
 also trained from the uniform base distribution (`--policy.sphere_base_distribution=uniform`). Results go to a JSON
 file and a Markdown page written from it after every method's evaluations: the flows on every dataset first, then
-DP. A step whose output exists is skipped, so an interrupted run resumes.
+DP. A step whose output exists is skipped, so an interrupted run resumes. A results file of earlier runs keeps
+the datasets this run does not train, each with the command and steps that measured it: datasets that need more
+training steps run on their own (`--datasets ... --steps N`) into the same file and page.
 """
 
 import argparse
@@ -38,6 +40,7 @@ from experiments.definitions import (
 )
 
 FUNCTION_EVALUATIONS = (1, 2, 5, 10)
+RUN_KEYS = ("command", "date", "steps")  # what each dataset's entry keeps of the run that measured it
 # In the order they run: the SRFMP paper's S^2 comparison first, then the rest of the trajectory table and the pose.
 DATASETS = (
     Experiment("Sshape", "sphere", horizon=16),
@@ -92,7 +95,7 @@ def train_method(
     """Train one method on one dataset unless its checkpoint exists; its checkpoint and training wall time."""
     logs = output_dir / "logs"
     repo_id, root = prepare_dataset(method.policy, experiment, data_dir, logs)
-    run_dir = output_dir / experiment.name / method.name
+    run_dir = output_dir / experiment.name / f"{method.name}_{steps}_steps"
     wall_time_file = run_dir / "train_wall_s.json"
     if not checkpoint_path(run_dir).exists():
         budget = Budget(steps=steps, num_workers=0)
@@ -161,18 +164,35 @@ def cpu_description() -> dict:
     }
 
 
+def merged_results(results_file: Path, run: dict, datasets: list[str]) -> dict:
+    """The results of this run (`run`: its command, date, CPU, torch, steps and seed) over those kept in
+    `results_file` from earlier runs: each dataset keeps the run it was measured by, and the datasets of this run
+    start anew."""
+    results = {**run, "datasets": {}}
+    if results_file.exists():
+        earlier = json.loads(results_file.read_text())
+        for name, dataset in earlier["datasets"].items():
+            # A dataset without its own run is from a file written before datasets kept theirs: the file's run.
+            results["datasets"][name] = {**{key: earlier[key] for key in RUN_KEYS}, **dataset}
+    experiments = {experiment.name: experiment for experiment in DATASETS}
+    for name in datasets:
+        results["datasets"][name] = {**{key: run[key] for key in RUN_KEYS}, "label": experiments[name].label}
+        results["datasets"][name]["methods"] = {}
+    return results
+
+
 def write_page(results: dict, page: Path) -> None:
     """The Markdown page of a comparison's results: one row per dataset, method and number of evaluations."""
     cpu = results["cpu"]
-    columns = ("dataset", "method", "NFE", "success, lerobot-eval (%)", "success, own rollouts (%)", "DTWD median")
-    columns += ("DTWD mean", "training (s)", "replan median (ms)")
+    columns = ("dataset", "steps", "method", "NFE", "success, lerobot-eval (%)", "success, own rollouts (%)")
+    columns += ("DTWD median", "DTWD mean", "training (s)", "replan median (ms)")
     rows = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     labels = {method.name: method.label for method in METHODS}
     for dataset in results["datasets"].values():
         for name, trained in dataset["methods"].items():
             for row in trained.get("evaluations", []):
                 rows.append(
-                    f"| {dataset['label']} | {labels[name]} | {row['function_evaluations']} | "
+                    f"| {dataset['label']} | {dataset['steps']} | {labels[name]} | {row['function_evaluations']} | "
                     f"{row['lerobot_eval_pc_success']:.0f} | {row['rollouts_pc_success']:.0f} | "
                     f"{row['dtwd_median']:.2f} | {row['dtwd_mean']:.2f} | {trained['train_wall_s']:.0f} | "
                     f"{row['replan_ms']['median_ms']:.2f} |"
@@ -185,8 +205,8 @@ def write_page(results: dict, page: Path) -> None:
     ]
     method = (
         "RFMP, Stable RFMP (SRFMP, `--policy.flow_type=srfmp`, Ding et al., IEEE T-RO 2025, arXiv 2412.10855) and "
-        "LeRobot's diffusion policy (DP) on the LASA datasets, each trained with `lerobot-train` for "
-        f"{results['steps']} steps, seed {results['seed']}, with 16-action chunks, 8 executed per replan: RFMP and "
+        "LeRobot's diffusion policy (DP) on the LASA datasets, each trained with `lerobot-train` for the table's "
+        f"steps, seed {results['seed']}, with 16-action chunks, 8 executed per replan: RFMP and "
         "SRFMP on `configs/rfmp_lasa_sshape_<variant>.json`, DP on `configs/diffusion_lasa_sshape_<variant>.json` "
         "(trained with DDPM). Each checkpoint is evaluated at each number of function evaluations (NFE): "
         "`--policy.ode_steps` (Euler) for the flows, `--policy.noise_scheduler_type=DDIM "
@@ -200,8 +220,12 @@ def write_page(results: dict, page: Path) -> None:
         'wrapped Gaussian at the config\'s `sampling_temperature`; "SRFMP, uniform base" trains and samples SRFMP '
         "from the uniform distribution on the sphere (`--policy.sphere_base_distribution=uniform`)."
     )
+    runs: dict[tuple[str, str], list[str]] = {}
+    for dataset in results["datasets"].values():
+        runs.setdefault((dataset["command"], dataset["date"]), []).append(dataset["label"])
+    commands = "; ".join(f"`{command}`, {date} ({', '.join(labels)})" for (command, date), labels in runs.items())
     machine = (
-        f"Command: `{results['command']}`, {results['date']}. CPU: {cpu['model_name']} ({cpu['cpus']} CPUs, "
+        f"Commands: {commands}. CPU: {cpu['model_name']} ({cpu['cpus']} CPUs, "
         f"avx512_bf16: {'yes' if cpu['avx512_bf16'] else 'no'}, amx: {'yes' if cpu['amx'] else 'no'}), shared "
         f"with other jobs, torch {results['torch']}, one intra-op thread."
     )
@@ -217,7 +241,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--data-dir", type=Path, default=Path("data"), help="where the converted datasets go")
     parser.add_argument("--steps", type=int, default=1500, help="training steps of every method on every dataset")
     parser.add_argument("--seed", type=int, default=0, help="the training seed (lerobot-train's is 1000 + it)")
-    parser.add_argument("--results", type=Path, default=Path("outputs/srfmp/results.json"))
+    parser.add_argument(
+        "--results",
+        type=Path,
+        default=Path("outputs/srfmp/results.json"),
+        help="the results file; the datasets of earlier runs in it that this run does not train are kept",
+    )
     parser.add_argument("--page", type=Path, default=Path("docs/srfmp.md"), help="the Markdown page to write")
     parser.add_argument(
         "--datasets",
@@ -226,30 +255,35 @@ def main(argv: list[str] | None = None) -> None:
         default=[experiment.name for experiment in DATASETS],
         help="the datasets to run, in the order given (by default all)",
     )
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        choices=[method.name for method in METHODS],
+        default=[method.name for method in METHODS],
+        help="the methods to run (by default all); the others' results on these datasets are not kept",
+    )
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error(f"--steps must be at least 1. Got {args.steps}.")
     check_output_files(parser, {"--results": args.results, "--page": args.page})
     (args.output_dir / "logs").mkdir(parents=True, exist_ok=True)
-    results = {
+    run = {
         "command": shlex.join(["python", *sys.argv]),
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "cpu": cpu_description(),
         "torch": torch.__version__,
         "steps": args.steps,
         "seed": args.seed,
-        "datasets": {},
     }
+    results = merged_results(args.results, run, args.datasets)
     experiments = {experiment.name: experiment for experiment in DATASETS}
-    for name in args.datasets:
-        results["datasets"][name] = {"label": experiments[name].label, "methods": {}}
     # The flows on every dataset first: on the CPU a DP training costs many times a flow's.
     runs = [
         (experiments[name], method)
         for flows in (True, False)
         for name in args.datasets
         for method in methods_of(experiments[name])
-        if (method.policy == "rfmp") == flows
+        if (method.policy == "rfmp") == flows and method.name in args.methods
     ]
     for experiment, method in runs:
         trained = train_method(method, experiment, args.output_dir, args.data_dir, args.steps, args.seed)

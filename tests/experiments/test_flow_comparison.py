@@ -1,6 +1,7 @@
 """The RFMP / SRFMP / DP comparison's methods, command lines and page, without training (the script's run is the
 measurement)."""
 
+import json
 from pathlib import Path
 
 from experiments.definitions import lasa_eval_command
@@ -9,6 +10,7 @@ from experiments.flow_comparison import (
     FUNCTION_EVALUATIONS,
     METHODS,
     cpu_description,
+    merged_results,
     methods_of,
     write_page,
 )
@@ -54,19 +56,32 @@ def test_the_page_has_a_row_per_method_and_function_evaluations_says_where_it_wa
         }
         for method in methods_of(first)
     }
+    run = {"command": "python scripts/compare_flows.py --steps 3", "date": "2026-01-01 00:00 UTC", "steps": 3}
     results = {
-        "command": "python scripts/compare_flows.py --steps 3",
-        "date": "2026-01-01 00:00 UTC",
+        **run,
         "cpu": cpu_description(),
         "torch": "2.x",
-        "steps": 3,
         "seed": 0,
-        "datasets": {first.name: {"label": first.label, "methods": methods}},
+        "datasets": {first.name: {**run, "label": first.label, "methods": methods}},
     }
     page = tmp_path / "srfmp.md"
     write_page(results, page)
     text = page.read_text()
-    assert "`python scripts/compare_flows.py --steps 3`" in text and results["cpu"]["model_name"] in text
-    assert text.count("| S, S^2 | RFMP |") == text.count("| S, S^2 | DP (DDIM) |") == len(FUNCTION_EVALUATIONS)
-    assert "| S, S^2 | SRFMP | 2 | 100 | 86 | 0.80 | 0.90 | 10 | 1.50 |" in text
+    assert "`python scripts/compare_flows.py --steps 3`, 2026-01-01 00:00 UTC (S, S^2)" in text
+    assert results["cpu"]["model_name"] in text
+    assert text.count("| S, S^2 | 3 | RFMP |") == text.count("| S, S^2 | 3 | DP (DDIM) |") == len(FUNCTION_EVALUATIONS)
+    assert "| S, S^2 | 3 | SRFMP | 2 | 100 | 86 | 0.80 | 0.90 | 10 | 1.50 |" in text
     assert "Not run yet" in text and f"{DATASETS[1].label}: RFMP" in text and f"{first.label}: RFMP;" not in text
+
+
+def test_a_run_keeps_the_other_datasets_of_the_results_file_with_the_run_that_measured_them(tmp_path):
+    first, second = DATASETS[0].name, DATASETS[1].name
+    earlier = {"command": "old", "date": "d0", "steps": 1500, "cpu": {}, "torch": "2.x", "seed": 0}
+    earlier["datasets"] = {name: {"label": name, "methods": {"rfmp": {}}} for name in (first, second)}
+    results_file = tmp_path / "results.json"
+    results_file.write_text(json.dumps(earlier))
+    run = {"command": "new", "date": "d1", "steps": 5000, "cpu": {}, "torch": "2.x", "seed": 0}
+    results = merged_results(results_file, run, [second])
+    assert results["datasets"][first] == {"command": "old", "date": "d0", "steps": 1500, **earlier["datasets"][first]}
+    assert results["datasets"][second]["methods"] == {} and results["datasets"][second]["steps"] == 5000
+    assert results["command"] == "new" and list(results["datasets"]) == [first, second]
