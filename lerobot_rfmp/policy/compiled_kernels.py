@@ -30,7 +30,10 @@ def _affine(bias, inputs, weight):
 
 @numba.njit(cache=True, nogil=True)
 def _silu(a):
-    return a / (1.0 + np.exp(-a))
+    """a * sigmoid(a), in place (elementwise array expressions allocate an array per operation)."""
+    for i in range(a.shape[0]):
+        a[i] = a[i] / (1.0 + math.exp(-a[i]))
+    return a
 
 
 @numba.njit(cache=True, nogil=True)
@@ -238,7 +241,9 @@ def continue_chunk(chunk, left_over, blend_weights, executed, num_known, fit, re
                 for r in range(horizon):
                     fitted = np.zeros(dim)
                     for j in range(num_known + horizon):
-                        fitted += fit[r, j] * tangents[b, j]
+                        weight = fit[r, j]
+                        for d in range(dim):
+                            fitted[d] += weight * tangents[b, j, d]
                     fitted = _proju(anchors[b], fitted, columns, starts)
                     out[b, r] = _projx(_expmap(anchors[b], fitted, columns, starts), columns, starts)
     for b in range(batch):
