@@ -248,20 +248,15 @@ def main(argv: list[str] | None = None) -> None:
         help="the results file; the datasets of earlier runs in it that this run does not train are kept",
     )
     parser.add_argument("--page", type=Path, default=Path("docs/srfmp.md"), help="the Markdown page to write")
-    parser.add_argument(
-        "--datasets",
-        nargs="+",
-        choices=[experiment.name for experiment in DATASETS],
-        default=[experiment.name for experiment in DATASETS],
-        help="the datasets to run, in the order given (by default all)",
-    )
-    parser.add_argument(
-        "--methods",
-        nargs="+",
-        choices=[method.name for method in METHODS],
-        default=[method.name for method in METHODS],
-        help="the methods to run (by default all); the others' results on these datasets are not kept",
-    )
+    for flag, names, what in (
+        ("--datasets", [experiment.name for experiment in DATASETS], "the datasets to run, in the order given"),
+        (
+            "--methods",
+            [method.name for method in METHODS],
+            "the methods to run; the others' results on them are dropped",
+        ),
+    ):
+        parser.add_argument(flag, nargs="+", choices=names, default=names, help=f"{what} (by default all)")
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error(f"--steps must be at least 1. Got {args.steps}.")
