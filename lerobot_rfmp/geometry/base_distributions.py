@@ -6,6 +6,8 @@ The uniform distribution is eps / |eps| for eps ~ N(0, I) of the factor's ambien
 each factor independently.
 """
 
+from collections.abc import Callable
+
 import torch
 
 from lerobot_rfmp.geometry.manifolds import Sphere, factor_slices
@@ -51,6 +53,7 @@ class ManifoldBaseDistribution:
         generator: torch.Generator | None = None,
         device=None,
         dtype=None,
+        compiled_points: Callable | None = None,
     ):
         """Base points of shape (*shape, dim).
 
@@ -62,8 +65,14 @@ class ManifoldBaseDistribution:
             generator: The generator of the draw; None: the global RNG.
             device: The device of the sample.
             dtype: The dtype of the sample.
+            compiled_points: A compiled replacement of `points`, called as ``compiled_points(self, eps,
+                temperature)`` (`policy.compiled_sampler`).
         """
         eps = torch.randn((*shape, self.dim), generator=generator, device=device, dtype=dtype)
+        return (compiled_points or type(self).points)(self, eps, temperature)
+
+    def points(self, eps: torch.Tensor, temperature: float) -> torch.Tensor:
+        """The base points (..., dim) of standard normal draws `eps` (..., dim) at `temperature` (`sample`)."""
         parts = []
         for name, part in self.factors:
             if name == "euclidean":

@@ -292,3 +292,44 @@ def rows_up_to_last_nonzero(x):
                 if x[b, row, d] != 0:
                     return row + 1
     return 0
+
+
+@numba.njit(cache=True, nogil=True)
+def base_sample(eps, scales, uniform, temperature, columns, starts):
+    """The base distribution's points (N, D) in float32 from standard normal draws `eps` (N, D), as
+    `geometry.base_distributions.ManifoldBaseDistribution` makes them: `scales` (D,) times eps on the Euclidean
+    columns; on each sphere block the wrapped Gaussian at the pole e (its last column), Exp_e of the scaled draw
+    without its last entry, or where `uniform` the draw's direction, moved toward e to the fraction `temperature`
+    of its geodesic unless that is 1. The sphere blocks are those of one point (D,)."""
+    out = np.empty(eps.shape, dtype=np.float32)
+    for n in range(eps.shape[0]):
+        point = eps[n].astype(np.float64) * scales
+        for block in range(starts.shape[0] - 1):
+            block_columns = columns[starts[block] : starts[block + 1]]
+            last = block_columns[block_columns.shape[0] - 1]
+            pole = np.zeros(eps.shape[1])
+            pole[last] = 1.0
+            if uniform:
+                norm = 0.0
+                for c in block_columns:
+                    norm += np.float64(eps[n, c]) ** 2
+                norm = math.sqrt(norm)
+                for c in block_columns:
+                    point[c] = eps[n, c] / norm
+                if temperature != 1.0:
+                    one_block = np.array([0, block_columns.shape[0]])
+                    toward = temperature * _logmap(pole, point, block_columns, one_block)
+                    moved = _expmap(pole, toward, block_columns, one_block)
+                    for c in block_columns:
+                        point[c] = moved[c]
+                continue
+            point[last] = 0.0  # the tangent space at e
+            norm = 0.0
+            for c in block_columns:
+                norm += point[c] ** 2
+            norm = math.sqrt(norm)
+            sinc = 1.0 if norm == 0.0 else math.sin(norm) / norm
+            for c in block_columns:
+                point[c] = math.cos(norm) * pole[c] + sinc * point[c]
+        out[n] = point
+    return out

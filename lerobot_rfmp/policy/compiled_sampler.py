@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from lerobot_rfmp.geometry.action_space import ChunkGeometry
+from lerobot_rfmp.geometry.base_distributions import ManifoldBaseDistribution
 from lerobot_rfmp.policy.vector_field import ConditionedVectorField, FoldedWeights
 
 COMPILED_METHODS = {"euler": 0, "midpoint": 1, "rk4": 2}  # `compiled_kernels.EULER`, `MIDPOINT`, `RK4`
@@ -86,6 +87,7 @@ def warm_up_compiled_sampler() -> None:
         chunks, chunks, np.zeros(0), chunks, 0, np.zeros((1, 0), dtype=np.float32), False, 0, *no_blocks
     )
     compiled_kernels.point_error(empty, *no_blocks)
+    compiled_kernels.base_sample(empty, np.zeros(1), False, 1.0, *no_blocks)
     compiled_kernels.largest_difference(chunks, chunks)
     compiled_kernels.rows_up_to_last_nonzero(chunks)
 
@@ -164,6 +166,28 @@ def continue_compiled(
         starts,
     )
     return torch.from_numpy(continued)
+
+
+def base_points_compiled(distribution: ManifoldBaseDistribution, eps: torch.Tensor, temperature: float) -> torch.Tensor:
+    """`ManifoldBaseDistribution.points` of draws eps (N, D) (on the CPU, float32) as one compiled function
+    (`compiled_kernels.base_sample`)."""
+    scales, columns, starts, uniform = _base_distribution_arrays(distribution, temperature)
+    return torch.from_numpy(_kernels().base_sample(_array(eps), scales, uniform, temperature, columns, starts))
+
+
+@functools.cache  # one per base distribution and temperature
+def _base_distribution_arrays(distribution: ManifoldBaseDistribution, temperature: float) -> tuple:
+    """The scale of every column, the sphere blocks of one point and whether they are uniform, for the kernel."""
+    scales = np.empty(distribution.dim)
+    blocks = []
+    for factor in distribution.factors:
+        sigma = distribution.sphere_sigma if factor.is_sphere else distribution.euclidean_sigma
+        scales[factor.part] = temperature * sigma
+        if factor.is_sphere:
+            blocks.append(np.arange(distribution.dim)[factor.part])
+    starts = np.cumsum([0, *(len(block) for block in blocks)]).astype(np.int64)
+    columns = np.concatenate(blocks).astype(np.int64) if blocks else np.zeros(0, dtype=np.int64)
+    return scales, columns, starts, distribution.sphere_distribution == "uniform"
 
 
 def manifold_error(points: torch.Tensor, geometry: ChunkGeometry) -> float:

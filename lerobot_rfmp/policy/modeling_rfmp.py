@@ -30,7 +30,13 @@ from lerobot_rfmp.policy.checkpoint_checks import (
     require_rfmp_config,
 )
 from lerobot_rfmp.policy.chunk_continuation import ChunkContinuation
-from lerobot_rfmp.policy.compiled_sampler import compiled_solve_applies, solve_compiled, warm_up_compiled_sampler
+from lerobot_rfmp.policy.compiled_sampler import (
+    base_points_compiled,
+    compiled_solve_applies,
+    runs_compiled,
+    solve_compiled,
+    warm_up_compiled_sampler,
+)
 from lerobot_rfmp.policy.config_changes import ConfigChangeCheck
 from lerobot_rfmp.policy.configuration_rfmp import RFMPConfig
 from lerobot_rfmp.policy.episode_base_sample import EpisodeBaseSample
@@ -521,8 +527,13 @@ class RFMPModel(nn.Module):
 
     def sample_base(self, batch_size: int, like: Tensor) -> Tensor:
         """Base samples (batch_size, action_dim) at the sampling temperature, on the device and dtype of `like`."""
+        compiled = self.config.compiled_sampler and runs_compiled(like)
         return self.action_space.base_distribution.sample(
-            (batch_size,), temperature=self.config.sampling_temperature, device=like.device, dtype=like.dtype
+            (batch_size,),
+            temperature=self.config.sampling_temperature,
+            device=like.device,
+            dtype=like.dtype,
+            compiled_points=base_points_compiled if compiled else None,
         )
 
     def generate_actions(

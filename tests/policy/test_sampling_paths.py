@@ -122,3 +122,17 @@ def test_the_compiled_sampler_takes_small_cpu_batches_without_gradients_only():
         assert not compiled_solve_applies(small, "dopri5")
         assert not compiled_solve_applies(small.double(), "euler")
     assert not compiled_solve_applies(small, "euler")  # gradients on: the tensor path
+
+
+@pytest.mark.parametrize("distribution", ["wrapped_gaussian", "uniform"])
+@pytest.mark.parametrize("manifold", [*SPECS, "sphere:4"])
+def test_the_compiled_base_sample_is_the_base_distribution_s(manifold, distribution):
+    from lerobot_rfmp.geometry.base_distributions import ManifoldBaseDistribution
+    from lerobot_rfmp.policy.compiled_sampler import base_points_compiled
+
+    dim = SPECS.get(manifold, 4)
+    base = ManifoldBaseDistribution(manifold, dim, sphere_sigma=0.5, sphere_distribution=distribution)
+    for temperature in (0.0, 0.5, 1.0, 1.3):
+        draws = torch.randn(5, dim, generator=torch.Generator().manual_seed(2))
+        expected = base.points(draws, temperature)
+        torch.testing.assert_close(base_points_compiled(base, draws, temperature), expected, atol=1e-6, rtol=0)
