@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -35,6 +36,8 @@ class _Plan(NamedTuple):
     """The refit, or None without one."""
     fit: Tensor | None
     """The refit's linear map (`refit_operator`), or None without a refit."""
+    arrays: tuple[np.ndarray | None, np.ndarray | None]
+    """The blend weights and the refit's map as the compiled continuation reads them (views)."""
 
 
 class _Refit(NamedTuple):
@@ -207,9 +210,7 @@ class ChunkContinuation:
         pinned, refit = plan.pinned, plan.refit
         if self._compiled(chunk):
             num_known = refit.num_known if refit is not None else 0
-            return continue_compiled(
-                chunk, left_over, plan.blend_weights, executed, num_known, plan.fit, pinned, self.manifold
-            )
+            return continue_compiled(chunk, left_over, *plan.arrays, executed, num_known, pinned, self.manifold)
         if rows:
             blended = blend_toward(self.manifold, chunk[:, :rows], left_over, plan.blend_weights)
             chunk = torch.cat([blended, chunk[:, rows:]], 1)
@@ -238,8 +239,9 @@ def _plan(settings: ContinuationSettings, delay: int, rows: int, num_executed: i
     `rows` rows at an inference delay `delay`."""
     pinned = min(delay, rows)  # rows executed during inference
     blend_weights = prefix_weights(delay, rows, rows, settings.schedule) if rows else None
+    blend_array = None if blend_weights is None else blend_weights.numpy()
     if settings.degree is None:
-        return _Plan(pinned, blend_weights, None, None)
+        return _Plan(pinned, blend_weights, None, None, (blend_array, None))
     # Only the last executed points: more would leave the fit no freedom to follow the new chunk (a cubic through
     # four pinned rows is their extrapolation).
     past_steps, jerk_weight = settings.refit_at(delay, covers_left_over=pinned == rows)
@@ -248,4 +250,4 @@ def _plan(settings: ContinuationSettings, delay: int, rows: int, num_executed: i
     # The rows executed during inference are known: the fit follows the new rows after them.
     refit = _Refit(num_known, steps, (settings.past_weight,) * num_known, settings.degree, pinned, jerk_weight)
     fit = refit_operator(steps, refit.weights, horizon, settings.degree, pinned, jerk_weight)
-    return _Plan(pinned, blend_weights, refit, fit)
+    return _Plan(pinned, blend_weights, refit, fit, (blend_array, fit.numpy()))

@@ -117,7 +117,7 @@ def solve_compiled(
         _array(x0.reshape(x0.shape[0], -1)),
         _array(field.observation),
         *_weights_for_kernel(field.folded),
-        np.asarray(step_sizes, dtype=np.float64),
+        _float64_array(step_sizes),
         COMPILED_METHODS[method],
         columns,
         starts,
@@ -128,10 +128,10 @@ def solve_compiled(
 def continue_compiled(
     chunk: torch.Tensor,
     left_over: torch.Tensor | None,
-    blend_weights: torch.Tensor | None,
+    blend_weights: np.ndarray | None,
+    fit: np.ndarray | None,
     executed: torch.Tensor,
     num_known: int,
-    fit: torch.Tensor | None,
     pinned: int,
     geometry: ChunkGeometry,
 ) -> torch.Tensor:
@@ -142,24 +142,22 @@ def continue_compiled(
         chunk: The sampled chunk, on the CPU, float32.
         left_over: The previous plan's rows (B, L, D) to blend toward, or None.
         blend_weights: The previous plan's weight per left-over row (L,) (`prefix_weights`), or None.
+        fit: The refit's linear map (horizon, num_known + horizon) (`refit_operator`), or None for no refit.
         executed: The actions executed before the left-over (B, n, D), oldest first.
         num_known: The points the refit continues: the last of the executed actions followed by the left-over's
             first `pinned` rows.
-        fit: The refit's linear map (horizon, num_known + horizon) (`refit_operator`), or None for no refit.
         pinned: The first rows that become the left-over's.
         geometry: The action space's chunk geometry (its sphere factors).
     """
-    compiled_kernels = _kernels()
-
     batch, horizon, dim = chunk.shape
     columns, starts = _sphere_blocks(geometry, (1, dim))
-    continued = compiled_kernels.continue_chunk(
+    continued = _kernels().continue_chunk(
         _array(chunk),
         np.zeros((batch, 0, dim), dtype=np.float32) if left_over is None else _array(left_over),
-        np.zeros(0) if blend_weights is None else blend_weights.numpy(),
+        np.zeros(0) if blend_weights is None else blend_weights,
         _array(executed),
         num_known,
-        np.zeros((horizon, 0), dtype=np.float32) if fit is None else fit.numpy(),
+        np.zeros((horizon, 0), dtype=np.float32) if fit is None else fit,
         fit is not None,
         pinned,
         columns,
@@ -243,6 +241,11 @@ def _weights_for_kernel(folded: FoldedWeights) -> tuple:
         )
         _kernel_weights[folded] = tuple(np.ascontiguousarray(array.detach().float().numpy()) for array in arrays)
     return _kernel_weights[folded]
+
+
+@functools.cache  # a handful of solver settings
+def _float64_array(values: tuple[float, ...]) -> np.ndarray:
+    return np.asarray(values, dtype=np.float64)
 
 
 @functools.cache
