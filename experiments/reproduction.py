@@ -9,8 +9,6 @@ Every (experiment, policy, seed) run trains with `lerobot-train` and the configs
 from the demonstrations' starts (DTWD) and from random nearby starts (generalization, jerkiness). A finished run
 keeps its `result.json` and is not redone: an interrupted reproduction resumes where it stopped. `--quick` runs one
 experiment per table (or those given) on `QUICK_BUDGET`: it checks the whole pipeline, its numbers mean nothing.
-`--page docs/reproduction.md` writes the tables into the page's results section (`pages`), with the command, the date
-and the CPU; `--from-results` writes it from an earlier run's `results.json`.
 """
 
 import argparse
@@ -20,7 +18,6 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from experiments import pages
 from experiments.commands import run_command
 from experiments.definitions import (
     PAPER_SAMPLING,
@@ -37,12 +34,8 @@ from experiments.definitions import (
     train_command,
 )
 from experiments.figures import plot_flows, plot_rollouts
-from experiments.inference_benchmark import environment, uptime
 from experiments.summary import summarize, targets
 from experiments.tables import paper_tables
-
-SCRIPT = "scripts/reproduce_paper.py"
-PAGE_SECTION = "reproduction-results"  # the section of docs/reproduction.md that `--page` writes
 
 
 def evaluate_run(checkpoint: Path, policy: str, experiment: Experiment, seed: int, budget: Budget, device: str) -> dict:
@@ -117,11 +110,10 @@ def run_experiment(
     return result
 
 
-def write_report(results: list[dict], output_dir: Path, quick: bool, measured: dict) -> dict:
-    """`results.json` (summary and targets, with what `measured` them: the command's `environment` and
-    `uptime`), `tables.md` and the figures of the given runs; the report."""
+def write_report(results: list[dict], output_dir: Path, quick: bool) -> None:
+    """`results.json` (summary and targets), `tables.md` and the figures of the given runs."""
     summary = summarize(results)
-    report = {"summary": summary, "targets": targets(summary), "quick": quick, **measured}
+    report = {"summary": summary, "targets": targets(summary), "quick": quick}
     (output_dir / "results.json").write_text(json.dumps(report, indent=1))
     (output_dir / "tables.md").write_text(paper_tables(summary))
     plot_flows(results, output_dir, output_dir / "fig1_flows.png")
@@ -131,16 +123,6 @@ def write_report(results: list[dict], output_dir: Path, quick: bool, measured: d
         ("fig5_visuomotor.png", "visuomotor", "Visuomotor RFMP (top) and DP (bottom)"),
     ):
         plot_rollouts(results, TABLES[table], output_dir / figure, title)
-    return report
-
-
-def results_section(report: dict, result_file: Path, writer: dict, from_results: bool) -> str:
-    """The results section of docs/reproduction.md: what measured it (`pages.measurement_paragraph`) and the
-    tables of every finished run of the report."""
-    paragraph = pages.measurement_paragraph(report, result_file, writer, from_results)
-    if report.get("quick"):
-        paragraph += " `--quick`: tiny budgets that check the pipeline; the numbers mean nothing."
-    return paragraph + "\n\n" + paper_tables(report["summary"])
 
 
 def choose_experiments(choices: list[str] | None, quick: bool) -> list[Experiment]:
@@ -160,9 +142,9 @@ def choose_experiments(choices: list[str] | None, quick: bool) -> list[Experimen
     return list(dict.fromkeys(chosen))  # T_a = 8 is in two tables
 
 
-def main(argv: list[str] | None = None) -> None:
+def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--output-dir", type=Path)
+    parser.add_argument("--output-dir", type=Path, required=True)
     parser.add_argument("--quick", action="store_true", help="one experiment per table on tiny budgets (minutes)")
     parser.add_argument(
         "--experiments",
@@ -174,12 +156,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     parser.add_argument("--steps", type=int, help="training steps of every run (default: the configs')")
     parser.add_argument("--batch-size", type=int, help="training batch size of every run (default: the configs')")
-    pages.add_page_arguments(parser)
-    args = parser.parse_args(argv)
-    pages.check_page_arguments(parser, args, PAGE_SECTION, {"--output-dir": args.output_dir})
-    if args.from_results is not None:
-        pages.section_from_results(args.from_results, args.page, PAGE_SECTION, results_section, SCRIPT, argv)
-        return
+    args = parser.parse_args()
     try:
         experiments = choose_experiments(args.experiments, args.quick)
     except ValueError as error:
@@ -188,7 +165,6 @@ def main(argv: list[str] | None = None) -> None:
     seeds = args.seeds[:1] if args.quick else args.seeds
     args.output_dir.mkdir(parents=True, exist_ok=True)
     runs = [(e, p, s) for e in experiments for p in args.policies for s in seeds]
-    measured = {"environment": environment(pages.command_line(SCRIPT, argv)), "uptime": [["start", uptime()]]}
     results, start = [], time.perf_counter()
     for k, (experiment, policy, seed) in enumerate(runs, 1):
         tic = time.perf_counter()
@@ -200,14 +176,8 @@ def main(argv: list[str] | None = None) -> None:
         )
     # The report covers every finished run under the output directory, also those of earlier invocations.
     finished = [json.loads(p.read_text()) for p in sorted((args.output_dir / "runs").glob("*/*/*/result.json"))]
-    measured["uptime"].append(["end", uptime()])
-    report = write_report(finished, args.output_dir, args.quick, measured)
+    write_report(finished, args.output_dir, args.quick)
     print((args.output_dir / "tables.md").read_text())
-    if args.page is not None:
-        pages.write_section(
-            args.page, PAGE_SECTION, results_section(report, args.output_dir / "results.json", {}, False)
-        )
-        print(f"Wrote the section {PAGE_SECTION} of {args.page}")
     print(
         f"Wrote {args.output_dir / 'results.json'}, tables.md and the figures in {time.perf_counter() - start:.0f} s."
     )

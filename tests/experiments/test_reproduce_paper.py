@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from helpers.commands import run
 
-from experiments import reproduction
 from experiments.definitions import (
     QUICK_EXPERIMENTS,
     TABLES,
@@ -32,8 +31,8 @@ SCRIPT = Path(__file__).parents[2] / "scripts" / "reproduce_paper.py"
 QUICK_TEST_EXPERIMENTS = ("sshape_euclidean_ta8",)
 
 
-def reproduce(output_dir: Path, *flags: str) -> str:
-    command = [sys.executable, str(SCRIPT), "--output-dir", str(output_dir), "--quick", *flags, "--experiments"]
+def reproduce(output_dir: Path) -> str:
+    command = [sys.executable, str(SCRIPT), "--output-dir", str(output_dir), "--quick", "--experiments"]
     command += QUICK_TEST_EXPERIMENTS
     return run(*command, timeout=1200)
 
@@ -123,9 +122,7 @@ def test_experiments_are_chosen_by_table_or_name_each_once():
 
 @pytest.mark.slow
 def test_quick_reproduction_writes_tables_and_figures_and_resumes(tmp_path):
-    page = tmp_path / "reproduction.md"
-    page.write_text((Path(__file__).parents[2] / "docs" / "reproduction.md").read_text())
-    output = reproduce(tmp_path, "--page", str(page))
+    output = reproduce(tmp_path)
     assert output.count("$ lerobot-train") == 2 * len(QUICK_TEST_EXPERIMENTS)
     report = json.loads((tmp_path / "results.json").read_text())
     summary = report["summary"]
@@ -144,19 +141,6 @@ def test_quick_reproduction_writes_tables_and_figures_and_resumes(tmp_path):
     assert "| RFMP |" in tables and "| RFMP, temperature 1 (paper) |" in tables and "| DP |" in tables
     for figure in ("fig1_flows.png", "fig2_trajectory.png", "fig3_horizon.png", "fig5_visuomotor.png"):
         assert (tmp_path / figure).stat().st_size > 10_000, figure
-    # The page's results section holds the tables and says what measured them; the rest of the page is kept.
-    text = page.read_text()
-    section = text.split("reproduction-results: begin")[1].split("reproduction-results: end")[0]
-    assert "Measured by `OMP_NUM_THREADS=" in section and "scripts/reproduce_paper.py --output-dir" in section
-    assert "`--quick`" in section and "Table I" in section and "| DP |" in section
-    assert "## Earlier runs, copied by hand" in text and text.startswith("# Reproducing the paper")
-    # --from-results writes the same tables from the file, and says which command wrote them.
-    copy = tmp_path / "copy.md"
-    copy.write_text((Path(__file__).parents[2] / "docs" / "reproduction.md").read_text())
-    reproduction.main(["--from-results", str(tmp_path / "results.json"), "--page", str(copy)])
-    written = copy.read_text().split("reproduction-results: begin")[1].split("reproduction-results: end")[0]
-    assert written.split("\n\n", 1)[1] == section.split("\n\n", 1)[1], "the same tables"
-    assert "Section written by" in written and "--from-results" in written.split("Section written by")[1]
 
     # A second call finds every run finished: nothing is trained again.
     mtime = (tmp_path / "results.json").stat().st_mtime
