@@ -4,7 +4,7 @@
 import json
 import math
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from experiments.commands import lerobot_train_command, run_command
@@ -94,6 +94,24 @@ QUICK_BUDGET = Budget(
     diffusion_inference_steps=10,
     timing_repeats=3,
 )
+
+
+@dataclass(frozen=True)
+class Method:
+    """A policy of a comparison: its name and label, its LeRobot policy, its training flags (`--KEY=VALUE` of
+    `lerobot-train`), whether it is compared only where the actions lie on S^2, and its steps-of-sampling field."""
+
+    name: str
+    label: str
+    policy: str
+    train_flags: dict = field(default_factory=dict)
+    sphere_only: bool = False
+
+    def evaluation_overrides(self, function_evaluations: int) -> dict:
+        """The config fields that sample with `function_evaluations` evaluations of the network."""
+        if self.policy == "diffusion":
+            return {"noise_scheduler_type": "DDIM", "num_inference_steps": function_evaluations}
+        return {"ode_steps": function_evaluations}
 
 
 def dataset_variant(policy: str, experiment: Experiment) -> tuple[str, list[str]]:

@@ -20,7 +20,6 @@ import platform
 import shlex
 import subprocess
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +29,7 @@ from experiments.commands import check_output_files, run_command
 from experiments.definitions import (
     Budget,
     Experiment,
+    Method,
     checkpoint_path,
     lasa_eval_command,
     observation_type,
@@ -48,23 +48,6 @@ DATASETS = (
 )
 DEMO_STARTS = 7
 TIMING_REPEATS = 20
-
-
-@dataclass(frozen=True)
-class Method:
-    """A policy of the comparison: its LeRobot policy, its training flags and its steps-of-sampling field."""
-
-    name: str
-    label: str
-    policy: str
-    train_flags: dict = field(default_factory=dict)
-    sphere_only: bool = False
-
-    def evaluation_overrides(self, function_evaluations: int) -> dict:
-        """The config fields that sample with `function_evaluations` evaluations of the network."""
-        if self.policy == "diffusion":
-            return {"noise_scheduler_type": "DDIM", "num_inference_steps": function_evaluations}
-        return {"ode_steps": function_evaluations}
 
 
 METHODS = (

@@ -20,7 +20,16 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from experiments.commands import lerobot_train_command, run_command
-from experiments.definitions import CONFIGS_DIR, LABELS, POLICIES, checkpoint_path
+from experiments.definitions import CONFIGS_DIR, LABELS, POLICIES, Method, checkpoint_path
+from experiments.inference_benchmark import environment, uptime
+from experiments.pages import (
+    add_page_arguments,
+    check_page_arguments,
+    command_line,
+    measurement_paragraph,
+    section_from_results,
+    write_section,
+)
 
 EVAL_START_SEED = 100_000
 """The seed of the first evaluation episode (`lerobot-eval --seed`); the next ones count up."""
@@ -28,6 +37,19 @@ SAMPLING_SETTINGS_FILE = "sampling_settings.json"
 """Written beside an evaluation's `eval_info.json`: the sampling settings it ran with (`sampling_settings`)."""
 OBS_TYPES = {"rfmp": "state", "diffusion": "environment_state_agent_pos"}
 """The environment's `obs_type` giving each policy what its dataset gave it."""
+METHODS = {
+    method.name: method
+    for method in (
+        Method("rfmp", LABELS["rfmp"], "rfmp"),
+        Method("diffusion", LABELS["diffusion"], "diffusion"),
+        Method("srfmp", "SRFMP", "rfmp", {"policy.flow_type": "srfmp"}),
+    )
+}
+"""The policies the benchmark can train (`--policies`): each on its LeRobot policy's config file with its flags."""
+FUNCTION_EVALUATIONS = {"srfmp": (1,)}
+"""The numbers of function evaluations a method is evaluated at besides its config file's sampling settings."""
+PAGE_SECTION = "metaworld-results"  # the section of docs/metaworld.md that `--page` writes
+SCRIPT = "scripts/benchmark_metaworld.py"
 
 
 @dataclass(frozen=True)
@@ -103,9 +125,9 @@ def evaluation_seeds(root: Path, budget: MetaWorldBudget) -> list[int]:
 
 
 def train(
-    task: str, policy: str, repo_id: str, root: Path, run_dir: Path, budget: MetaWorldBudget, logs: Path
+    task: str, method: Method, repo_id: str, root: Path, run_dir: Path, budget: MetaWorldBudget, logs: Path
 ) -> float:
-    """Train (or resume) the policy's run unless its last checkpoint reached its steps; the training wall time,
+    """Train (or resume) the method's run unless its last checkpoint reached its steps; the training wall time,
     summed over the sittings that ran."""
     train_dir, wall_path = run_dir / "train", run_dir / "train_wall_s.json"
     sittings = json.loads(wall_path.read_text()) if wall_path.exists() else []
@@ -117,24 +139,53 @@ def train(
         command = ["lerobot-train", f"--config_path={last / 'train_config.json'}", "--resume=true"]
     else:
         shutil.rmtree(train_dir, ignore_errors=True)  # a sitting stopped before its first checkpoint
-        flags = {}
+        flags = dict(method.train_flags)
         if budget.steps is not None:
             flags |= {"steps": budget.steps, "save_freq": budget.steps, "log_freq": budget.steps}
         if budget.batch_size is not None:
             flags["batch_size"] = budget.batch_size
         command = lerobot_train_command(
-            train_dir, config_path=config_path(policy), dataset=(repo_id, root), flags=flags
+            train_dir, config_path=config_path(method.policy), dataset=(repo_id, root), flags=flags
         )
     run_dir.mkdir(parents=True, exist_ok=True)
-    sittings.append(run_command(command, logs / f"train_{task}_{policy}_sitting{len(sittings)}.log"))
+    sittings.append(run_command(command, logs / f"train_{task}_{method.name}_sitting{len(sittings)}.log"))
     wall_path.write_text(json.dumps(sittings))
     return sum(sittings)
 
 
-def evaluate(task: str, policy: str, seeds: list[int], run_dir: Path, budget: MetaWorldBudget, logs: Path) -> dict:
-    """`lerobot-eval` of the run's checkpoint on the episodes of `seeds` (consecutive), unless done: the success
-    rate, the success and seed of each episode, and the evaluation's wall time."""
-    eval_dir = run_dir / "eval"
+def evaluation_name(method: Method, function_evaluations: int | None) -> str:
+    """The name of a method's evaluation (its folder, its log, its row of `result.json`): the method's own at its
+    config file's sampling settings, `<method>_nfe<n>` at `function_evaluations` n."""
+    return method.name if function_evaluations is None else f"{method.name}_nfe{function_evaluations}"
+
+
+def evaluate(
+    task: str,
+    method: Method,
+    seeds: list[int],
+    run_dir: Path,
+    budget: MetaWorldBudget,
+    logs: Path,
+    function_evaluations: int | None = None,
+) -> dict:
+    """`lerobot-eval` of the run's checkpoint on the episodes of `seeds` (consecutive), unless done.
+
+    Args:
+        task: The MetaWorld task.
+        method: The method the run trained.
+        seeds: The episodes' seeds.
+        run_dir: The run's directory; the evaluation goes to its `eval` folder (`eval_nfe<n>` at
+            `function_evaluations` n).
+        budget: The evaluation's batch size and episode length.
+        logs: Where the command's log goes.
+        function_evaluations: The network evaluations to sample with (`Method.evaluation_overrides` over the config
+            file's sampling settings); None: the config file's.
+
+    Returns:
+        The sampling settings, the success rate, the success and seed of each episode, the evaluation's wall time.
+    """
+    name = evaluation_name(method, function_evaluations)
+    eval_dir = run_dir / ("eval" if function_evaluations is None else f"eval_nfe{function_evaluations}")
     info_path = eval_dir / "eval_info.json"
     if not info_path.exists():
         shutil.rmtree(eval_dir, ignore_errors=True)
@@ -144,7 +195,7 @@ def evaluate(task: str, policy: str, seeds: list[int], run_dir: Path, budget: Me
             "--policy.device=cpu",
             "--env.type=metaworld_state",
             f"--env.task={task}",
-            f"--env.obs_type={OBS_TYPES[policy]}",
+            f"--env.obs_type={OBS_TYPES[method.policy]}",
             "--env.render_mode=null",
             f"--eval.n_episodes={len(seeds)}",
             f"--eval.batch_size={min(budget.eval_batch_size, len(seeds))}",
@@ -154,9 +205,11 @@ def evaluate(task: str, policy: str, seeds: list[int], run_dir: Path, budget: Me
         ]
         if budget.episode_length is not None:
             command.append(f"--env.episode_length={budget.episode_length}")
-        settings = sampling_settings(policy)
-        command += [f"--policy.{name}={_cli_value(value)}" for name, value in settings.items()]
-        run_command(command, logs / f"eval_{task}_{policy}.log")
+        settings = sampling_settings(method.policy)
+        if function_evaluations is not None:
+            settings |= method.evaluation_overrides(function_evaluations)
+        command += [f"--policy.{field}={_cli_value(value)}" for field, value in settings.items()]
+        run_command(command, logs / f"eval_{task}_{name}.log")
         (eval_dir / SAMPLING_SETTINGS_FILE).write_text(json.dumps(settings))
     settings_path = eval_dir / SAMPLING_SETTINGS_FILE
     info = json.loads(info_path.read_text())
@@ -172,55 +225,87 @@ def evaluate(task: str, policy: str, seeds: list[int], run_dir: Path, budget: Me
     }
 
 
-def time_task_replans(task: str, checkpoints: dict[str, Path], budget: MetaWorldBudget) -> dict[str, dict]:
-    """Each policy's replanning time at batch size 1, in this one process, on the first observation of the first
-    evaluation episode: the policies in turns (`inference_timing.time_replans`, `timing_repeats` rounds), so that a
-    ratio of their times does not move with the machine's load."""
+def time_task_replans(task: str, output_dir: Path, runs: dict[str, dict], budget: MetaWorldBudget) -> dict[str, dict]:
+    """Each evaluation's replanning time at batch size 1, in this one process, on the first observation of the first
+    evaluation episode: the evaluations in turns (`inference_timing.time_replans`, `timing_repeats` rounds), so that a
+    ratio of their times does not move with the machine's load.
+
+    Args:
+        task: The MetaWorld task.
+        output_dir: The benchmark's output directory.
+        runs: The task's evaluations by name, as `result.json` keeps them: each with its method and the sampling
+            settings it ran with, which its timing applies to the method's checkpoint.
+        budget: The timing's rounds.
+    """
     from experiments.evaluation import observation_frame
     from experiments.inference_timing import time_replans
     from experiments.rollouts import load_policy
     from lerobot_rfmp.envs.metaworld_env import MetaWorldStateEnv
 
     prepared = {}
-    for policy, checkpoint in checkpoints.items():
-        env = MetaWorldStateEnv(task, obs_type=OBS_TYPES[policy], render_mode=None)
+    for name, run in runs.items():
+        method = METHODS[run["method"]]
+        env = MetaWorldStateEnv(task, obs_type=OBS_TYPES[method.policy], render_mode=None)
         observation, _ = env.reset(seed=EVAL_START_SEED)
         env.close()
-        loaded = load_policy(checkpoint, "cpu", overrides=sampling_settings(policy))
-        prepared[policy] = (loaded.policy, observation_frame(loaded, observation))
+        checkpoint = checkpoint_path(output_dir / "runs" / task / method.name)
+        loaded = load_policy(checkpoint, "cpu", overrides=run["sampling_settings"])
+        prepared[name] = (loaded.policy, observation_frame(loaded, observation))
     timings = time_replans(prepared, rounds=budget.timing_repeats, warmup=3)
     return {
-        policy: {
+        name: {
             **{key: value for key, value in timing.to_dict().items() if key != "times_ms"},
-            "num_parameters": sum(p.numel() for p in prepared[policy][0].parameters() if p.requires_grad),
+            "num_parameters": sum(p.numel() for p in prepared[name][0].parameters() if p.requires_grad),
         }
-        for policy, timing in timings.items()
+        for name, timing in timings.items()
     }
 
 
-def run_task(task: str, policies: list[str], output_dir: Path, budget: MetaWorldBudget) -> dict:
-    """Record, train, evaluate and time both policies on `task` unless its `result.json` exists; the result."""
+def sampler(policy_config: dict) -> str:
+    """How a checkpoint's policy config samples, e.g. "euler, 5 steps": RFMP's `ode_solver` and `ode_steps` (one
+    function evaluation per Euler step), DP's `noise_scheduler_type` and `num_inference_steps`."""
+    if policy_config["type"] == "rfmp":
+        solver, steps = policy_config["ode_solver"], policy_config["ode_steps"]
+        if solver == "dopri5":
+            return solver  # adaptive: no fixed number of steps
+    else:
+        solver, steps = policy_config["noise_scheduler_type"], policy_config["num_inference_steps"]
+    return f"{solver}, {steps} step{'s' if steps != 1 else ''}"
+
+
+def _now() -> str:
+    return time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+
+
+def run_task(task: str, methods: list[str], output_dir: Path, budget: MetaWorldBudget) -> dict:
+    """Record, train, evaluate and time the methods on `task` unless its `result.json` exists; the result, with one
+    entry per evaluation (`evaluation_name`)."""
     result_path = output_dir / "runs" / task / "result.json"
     if result_path.exists():
         return json.loads(result_path.read_text())
     logs = output_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    result = {"task": task, "budget": asdict(budget), "policies": {}}
-    for policy in policies:
-        run_dir = output_dir / "runs" / task / policy
-        repo_id, root = record_dataset(task, policy, budget, output_dir / "data", logs)
+    result = {"task": task, "started": _now(), "budget": asdict(budget), "policies": {}}
+    for method in map(METHODS.get, methods):
+        run_dir = output_dir / "runs" / task / method.name
+        repo_id, root = record_dataset(task, method.policy, budget, output_dir / "data", logs)
         seeds = evaluation_seeds(root, budget)
-        train_wall_s = train(task, policy, repo_id, root, run_dir, budget, logs)
+        train_wall_s = train(task, method, repo_id, root, run_dir, budget, logs)
         train_config = json.loads((checkpoint_path(run_dir) / "train_config.json").read_text())
-        result["policies"][policy] = {
-            "train_wall_s": train_wall_s,
-            "train_steps": train_config["steps"],
-            "batch_size": train_config["batch_size"],
-            **evaluate(task, policy, seeds, run_dir, budget, logs),
-        }
-    timings = time_task_replans(task, {p: checkpoint_path(output_dir / "runs" / task / p) for p in policies}, budget)
-    for policy, timing in timings.items():
-        result["policies"][policy]["replan"] = timing
+        for function_evaluations in (None, *FUNCTION_EVALUATIONS.get(method.name, ())):
+            evaluation = evaluate(task, method, seeds, run_dir, budget, logs, function_evaluations)
+            result["policies"][evaluation_name(method, function_evaluations)] = {
+                "method": method.name,
+                "sampler": sampler(train_config["policy"] | (evaluation["sampling_settings"] or {})),
+                "train_wall_s": train_wall_s,
+                "train_steps": train_config["steps"],
+                "batch_size": train_config["batch_size"],
+                **evaluation,
+            }
+    timings = time_task_replans(task, output_dir, result["policies"], budget)
+    for name, timing in timings.items():
+        result["policies"][name]["replan"] = timing
+    result["finished"] = _now()
     result_path.write_text(json.dumps(result, indent=1))
     return result
 
@@ -232,46 +317,96 @@ def retime_task(task: str, output_dir: Path, budget: MetaWorldBudget) -> dict:
     result_path = output_dir / "runs" / task / "result.json"
     result = json.loads(result_path.read_text())
     runs = result["policies"]
-    timings = time_task_replans(task, {p: checkpoint_path(output_dir / "runs" / task / p) for p in runs}, budget)
-    for policy, timing in timings.items():
-        runs[policy].setdefault("replan_before", runs[policy]["replan"])
-        runs[policy]["replan"] = timing
+    timings = time_task_replans(task, output_dir, runs, budget)
+    for name, timing in timings.items():
+        runs[name].setdefault("replan_before", runs[name]["replan"])
+        runs[name]["replan"] = timing
     result_path.write_text(json.dumps(result, indent=1))
     return result
 
 
 def markdown_table(results: list[dict]) -> str:
-    """Success, training wall time and replan time per task and policy, and RFMP's replan speed-up over DP."""
+    """Success, training wall time and replan time per task and evaluation, and each flow's replan speed-up over DP
+    on the same task."""
     lines = [
-        "| task | policy | success % (episodes) | training min (steps x batch) | replan ms (median) | DP / RFMP replan |",
-        "|---|---|---|---|---|---|",
+        "| task | policy | sampling | success % (episodes) | training min (steps x batch) | replan ms | DP / flow |",
+        "|---|---|---|---|---|---|---|",
     ]
     for result in results:
         runs = result["policies"]
-        for policy, run in runs.items():
+        for run in runs.values():
+            method = METHODS[run["method"]]
             speedup = ""
-            if policy == "rfmp" and "diffusion" in runs:
+            if method.policy == "rfmp" and "diffusion" in runs:
                 speedup = f"{runs['diffusion']['replan']['median_ms'] / run['replan']['median_ms']:,.0f}x"
             lines.append(
-                f"| {result['task']} | {LABELS[policy]} | {run['pc_success']:.0f} ({run['n_episodes']}) | "
-                f"{run['train_wall_s'] / 60:.1f} ({run['train_steps']} x {run['batch_size']}) | "
+                f"| {result['task']} | {method.label} | {run['sampler']} | {run['pc_success']:.0f} "
+                f"({run['n_episodes']}) | {run['train_wall_s'] / 60:.1f} ({run['train_steps']} x {run['batch_size']}) | "
                 f"{run['replan']['median_ms']:.2f} | {speedup} |"
             )
     return "\n".join(lines)
+
+
+def mean_successes(results: list[dict]) -> dict[str, tuple[float, int]]:
+    """Each evaluation's mean success over the tasks and the number of tasks it ran on."""
+    successes: dict[str, list[float]] = {}
+    for result in results:
+        for name, run in result["policies"].items():
+            successes.setdefault(name, []).append(run["pc_success"])
+    return {name: (sum(values) / len(values), len(values)) for name, values in successes.items()}
+
+
+def results_section(results: dict, result_file: Path, writer: dict, from_results: bool) -> str:
+    """The measured section of docs/metaworld.md: who measured it (`pages.measurement_paragraph`), when each task
+    ran, the per-task table (`markdown_table`) and each evaluation's mean success over the tasks.
+
+    Args:
+        results: The contents of the benchmark's `results.json`.
+        result_file: That file.
+        writer: `inference_benchmark.environment` of the command writing the section.
+        from_results: Whether the section is written from an existing result file.
+    """
+    tasks = results["results"]
+    runs = {name: run for result in tasks for name, run in result["policies"].items()}
+    started = min((result["started"] for result in tasks if "started" in result), default="?")
+    finished = max((result["finished"] for result in tasks if "finished" in result), default="?")
+    means = [
+        f"{METHODS[runs[name]['method']].label} ({runs[name]['sampler']}) {mean:.1f} % over {count} tasks"
+        for name, (mean, count) in mean_successes(tasks).items()
+    ]
+    paragraphs = [
+        measurement_paragraph(results, result_file, writer, from_results),
+        (
+            f"Tasks run from {started} to {finished}"
+            + (" (`--quick`: tiny budgets, the numbers mean nothing)" if results["quick"] else "")
+            + ". Each flow's sampling is `--policy.ode_solver` with `--policy.ode_steps` steps, one function "
+            "evaluation (NFE) per Euler step; DP samples with its config's scheduler. Success over the evaluation "
+            "episodes of seeds from 100000 on, training wall time summed over its sittings, replan median of "
+            "`predict_action_chunk` at batch size 1, the evaluations of a task timed in turns in one process."
+        ),
+        markdown_table(tasks),
+        "Mean success: " + "; ".join(means) + ".",
+    ]
+    return "\n\n".join(paragraphs)
 
 
 def main(argv: list[str] | None = None) -> None:
     from lerobot_rfmp.metaworld.tasks import MT10_TASKS, check_task
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--output-dir", type=Path, required=True)
+    parser.add_argument("--output-dir", type=Path, help="datasets, checkpoints, evaluations, results.json")
     parser.add_argument("--tasks", nargs="+", default=list(MT10_TASKS), help="MetaWorld tasks (default: MT10's)")
-    parser.add_argument("--policies", nargs="+", choices=POLICIES, default=list(POLICIES))
+    parser.add_argument("--policies", nargs="+", choices=list(METHODS), default=list(POLICIES))
     parser.add_argument("--quick", action="store_true", help="tiny budgets: checks the pipeline, numbers mean nothing")
     parser.add_argument(
         "--retime", action="store_true", help="only time the replans of the finished tasks again (`retime_task`)"
     )
+    add_page_arguments(parser)
     args = parser.parse_args(argv)
+    check_page_arguments(parser, args, PAGE_SECTION, {"--output-dir": args.output_dir})
+    if args.from_results is not None:
+        section_from_results(args.from_results, args.page, PAGE_SECTION, results_section, SCRIPT, argv)
+        return
     try:
         for task in args.tasks:
             check_task(task)
@@ -282,7 +417,8 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--retime times finished tasks only; {unfinished} have no result.json under {args.output_dir}.")
     budget = QUICK_BUDGET if args.quick else MetaWorldBudget()
     args.output_dir.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
+    start, loads = time.perf_counter(), [("start", uptime())]
+    measured = environment(command_line(SCRIPT, argv))  # the command and its start
     for k, task in enumerate(args.tasks, 1):
         print(f"[{k}/{len(args.tasks)}] {task}", flush=True)
         if args.retime:
@@ -292,6 +428,13 @@ def main(argv: list[str] | None = None) -> None:
     # The report covers every finished task under the output directory, also those of earlier invocations.
     results = [json.loads(p.read_text()) for p in sorted((args.output_dir / "runs").glob("*/result.json"))]
     table = markdown_table(results)
-    (args.output_dir / "results.json").write_text(json.dumps({"results": results, "quick": args.quick}, indent=1))
+    loads.append(("end", uptime()))
+    result_file = args.output_dir / "results.json"
+    summary = {"results": results, "quick": args.quick, "environment": measured}
+    result_file.write_text(json.dumps(summary | {"uptime": loads}, indent=1))
     (args.output_dir / "table.md").write_text(table + "\n")
-    print(f"{table}\n\nWrote {args.output_dir / 'results.json'} and table.md in {time.perf_counter() - start:.0f} s.")
+    print(f"{table}\n\nWrote {result_file} and table.md in {time.perf_counter() - start:.0f} s.")
+    if args.page is not None:
+        summary = json.loads(result_file.read_text())
+        write_section(args.page, PAGE_SECTION, results_section(summary, result_file, summary["environment"], False))
+        print(f"Wrote the section {PAGE_SECTION} of {args.page}")
