@@ -1,12 +1,14 @@
 """The MetaWorld benchmark: RFMP against LeRobot's diffusion policy (DP) on MetaWorld tasks, from MetaWorld's
-scripted experts, state-based (`scripts/benchmark_metaworld.py`).
+scripted experts, state-based (`scripts/benchmark_metaworld.py`), and Stable RFMP (SRFMP) on RFMP's config.
 
 Per task: `lerobot-rfmp-record-metaworld` records the expert's successful episodes from seeds 0, 1, ... (DP's copy
-adds `observation.environment_state`: the same episodes), `lerobot-train` trains each policy with its config
-(`configs/rfmp_metaworld.json`, `configs/diffusion_metaworld.json`), `lerobot-eval` evaluates each on the
-`metaworld_state` environment from seeds `EVAL_START_SEED` on, which no recording used (checked), and one process
-times the replanning step (`predict_action_chunk` at batch size 1) of both trained policies side by side on the
-same observation. An interrupted training resumes from its last checkpoint with `lerobot-train --resume=true`; a
+adds `observation.environment_state`: the same episodes), `lerobot-train` trains each method (`METHODS`) with its
+policy's config (`configs/rfmp_metaworld.json`, `configs/diffusion_metaworld.json`) and its flags, `lerobot-eval`
+evaluates each on the `metaworld_state` environment from seeds `EVAL_START_SEED` on, which no recording used
+(checked), at the config's sampling settings and at the method's `FUNCTION_EVALUATIONS` (SRFMP's one-step solve),
+and one process times the replanning step (`predict_action_chunk` at batch size 1) of every evaluation's settings
+side by side on the same observation. `--page` writes the results section of docs/metaworld.md from `results.json`
+(`--from-results` from an earlier run's). An interrupted training resumes from its last checkpoint with `lerobot-train --resume=true`; a
 finished step is not redone, so the whole benchmark resumes where it stopped; `--retime` only times the finished
 tasks' replans again (the timing is the most load-sensitive number). `--quick` runs the pipeline on tiny
 budgets: its numbers mean nothing.
@@ -19,17 +21,10 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from experiments import pages
 from experiments.commands import lerobot_train_command, run_command
 from experiments.definitions import CONFIGS_DIR, LABELS, POLICIES, Method, checkpoint_path
 from experiments.inference_benchmark import environment, uptime
-from experiments.pages import (
-    add_page_arguments,
-    check_page_arguments,
-    command_line,
-    measurement_paragraph,
-    section_from_results,
-    write_section,
-)
 
 EVAL_START_SEED = 100_000
 """The seed of the first evaluation episode (`lerobot-eval --seed`); the next ones count up."""
@@ -375,7 +370,7 @@ def results_section(results: dict, result_file: Path, writer: dict, from_results
         for name, (mean, count) in mean_successes(tasks).items()
     ]
     paragraphs = [
-        measurement_paragraph(results, result_file, writer, from_results),
+        pages.measurement_paragraph(results, result_file, writer, from_results),
         (
             f"Tasks run from {started} to {finished}"
             + (" (`--quick`: tiny budgets, the numbers mean nothing)" if results["quick"] else "")
@@ -387,6 +382,9 @@ def results_section(results: dict, result_file: Path, writer: dict, from_results
         markdown_table(tasks),
         "Mean success: " + "; ".join(means) + ".",
     ]
+    pending = [task for task in results.get("tasks", []) if task not in {result["task"] for result in tasks}]
+    if pending:
+        paragraphs.append(f"Not run yet (the same command resumes where it stopped): {', '.join(pending)}.")
     return "\n\n".join(paragraphs)
 
 
@@ -401,11 +399,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--retime", action="store_true", help="only time the replans of the finished tasks again (`retime_task`)"
     )
-    add_page_arguments(parser)
+    pages.add_page_arguments(parser)
     args = parser.parse_args(argv)
-    check_page_arguments(parser, args, PAGE_SECTION, {"--output-dir": args.output_dir})
+    pages.check_page_arguments(parser, args, PAGE_SECTION, {"--output-dir": args.output_dir})
     if args.from_results is not None:
-        section_from_results(args.from_results, args.page, PAGE_SECTION, results_section, SCRIPT, argv)
+        pages.section_from_results(args.from_results, args.page, PAGE_SECTION, results_section, SCRIPT, argv)
         return
     try:
         for task in args.tasks:
@@ -417,24 +415,29 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--retime times finished tasks only; {unfinished} have no result.json under {args.output_dir}.")
     budget = QUICK_BUDGET if args.quick else MetaWorldBudget()
     args.output_dir.mkdir(parents=True, exist_ok=True)
-    start, loads = time.perf_counter(), [("start", uptime())]
-    measured = environment(command_line(SCRIPT, argv))  # the command and its start
+    summary = {"tasks": args.tasks, "quick": args.quick, "environment": environment(pages.command_line(SCRIPT, argv))}
+    summary["uptime"] = [("start", uptime())]
     for k, task in enumerate(args.tasks, 1):
         print(f"[{k}/{len(args.tasks)}] {task}", flush=True)
         if args.retime:
             retime_task(task, args.output_dir, budget)
         else:
             run_task(task, args.policies, args.output_dir, budget)
-    # The report covers every finished task under the output directory, also those of earlier invocations.
-    results = [json.loads(p.read_text()) for p in sorted((args.output_dir / "runs").glob("*/result.json"))]
+        summary["uptime"].append((f"after {task}", uptime()))
+        write_results(summary, args.output_dir, args.page)
+
+
+def write_results(summary: dict, output_dir: Path, page: Path | None) -> None:
+    """Write `results.json` (`summary` with every finished task under `output_dir`, also those of earlier
+    invocations) and `table.md`, and with `page` replace its section by `results_section`: after every task, so that
+    an interrupted run's page shows what it finished."""
+    results = [json.loads(p.read_text()) for p in sorted((output_dir / "runs").glob("*/result.json"))]
     table = markdown_table(results)
-    loads.append(("end", uptime()))
-    result_file = args.output_dir / "results.json"
-    summary = {"results": results, "quick": args.quick, "environment": measured}
-    result_file.write_text(json.dumps(summary | {"uptime": loads}, indent=1))
-    (args.output_dir / "table.md").write_text(table + "\n")
-    print(f"{table}\n\nWrote {result_file} and table.md in {time.perf_counter() - start:.0f} s.")
-    if args.page is not None:
-        summary = json.loads(result_file.read_text())
-        write_section(args.page, PAGE_SECTION, results_section(summary, result_file, summary["environment"], False))
-        print(f"Wrote the section {PAGE_SECTION} of {args.page}")
+    result_file = output_dir / "results.json"
+    result_file.write_text(json.dumps(summary | {"results": results}, indent=1))
+    (output_dir / "table.md").write_text(table + "\n")
+    print(f"{table}\n\nWrote {result_file} and table.md.", flush=True)
+    if page is not None:
+        stored = json.loads(result_file.read_text())
+        pages.write_section(page, PAGE_SECTION, results_section(stored, result_file, stored["environment"], False))
+        print(f"Wrote the section {PAGE_SECTION} of {page}", flush=True)

@@ -1,7 +1,9 @@
-"""RFMP against LeRobot's diffusion policy on MetaWorld tasks from MetaWorld's scripted experts (state-based): record,
-train, evaluate and time both policies per task (`experiments.metaworld`).
+r"""RFMP against LeRobot's diffusion policy on MetaWorld tasks from MetaWorld's scripted experts (state-based), and
+Stable RFMP (`--policies srfmp`): record, train, evaluate and time each policy per task (`experiments.metaworld`).
 
     OMP_NUM_THREADS=1 python scripts/benchmark_metaworld.py --output-dir outputs/metaworld/bench --tasks reach-v3
+    OMP_NUM_THREADS=1 python scripts/benchmark_metaworld.py --output-dir outputs/metaworld/mt10_srfmp \
+        --policies srfmp --page docs/metaworld.md
 """
 
 from experiments.metaworld import main
