@@ -7,11 +7,11 @@ policy's config (`configs/rfmp_metaworld.json`, `configs/diffusion_metaworld.jso
 evaluates each on the `metaworld_state` environment from seeds `EVAL_START_SEED` on, which no recording used
 (checked), at the config's sampling settings and at the method's `FUNCTION_EVALUATIONS` (SRFMP's one-step solve),
 and one process times the replanning step (`predict_action_chunk` at batch size 1) of every evaluation's settings
-side by side on the same observation. `--page` writes the results section of docs/metaworld.md from `results.json`
-(`--from-results` from an earlier run's). An interrupted training resumes from its last checkpoint with `lerobot-train --resume=true`; a
-finished step is not redone, so the whole benchmark resumes where it stopped; `--retime` only times the finished
-tasks' replans again (the timing is the most load-sensitive number). `--quick` runs the pipeline on tiny
-budgets: its numbers mean nothing.
+side by side on the same observation. After every task `results.json` covers the finished ones and `--page`
+writes the results section of docs/metaworld.md from it (`--from-results` from an earlier run's). An interrupted
+training resumes from its last checkpoint with `lerobot-train --resume=true`; a finished step is not redone, so the
+whole benchmark resumes where it stopped; `--retime` only times the finished tasks' replans again (the timing is the
+most load-sensitive number). `--quick` runs the pipeline on tiny budgets: its numbers mean nothing.
 """
 
 import argparse
@@ -336,8 +336,8 @@ def markdown_table(results: list[dict]) -> str:
                 speedup = f"{runs['diffusion']['replan']['median_ms'] / run['replan']['median_ms']:,.0f}x"
             lines.append(
                 f"| {result['task']} | {method.label} | {run['sampler']} | {run['pc_success']:.0f} "
-                f"({run['n_episodes']}) | {run['train_wall_s'] / 60:.1f} ({run['train_steps']} x {run['batch_size']}) | "
-                f"{run['replan']['median_ms']:.2f} | {speedup} |"
+                f"({run['n_episodes']}) | {run['train_wall_s'] / 60:.1f} ({run['train_steps']} x "
+                f"{run['batch_size']}) | {run['replan']['median_ms']:.2f} | {speedup} |"
             )
     return "\n".join(lines)
 
