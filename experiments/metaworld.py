@@ -363,16 +363,16 @@ def results_section(results: dict, result_file: Path, writer: dict, from_results
     """
     tasks = results["results"]
     runs = {name: run for result in tasks for name, run in result["policies"].items()}
-    started = min((result["started"] for result in tasks if "started" in result), default="?")
-    finished = max((result["finished"] for result in tasks if "finished" in result), default="?")
+    finished = sorted(result["finished"] for result in tasks if "finished" in result)
     means = [
-        f"{METHODS[runs[name]['method']].label} ({runs[name]['sampler']}) {mean:.1f} % over {count} tasks"
+        f"{METHODS[runs[name]['method']].label} ({runs[name]['sampler']}) {mean:.1f} % over {count} "
+        + ("task" if count == 1 else "tasks")
         for name, (mean, count) in mean_successes(tasks).items()
     ]
     paragraphs = [
         pages.measurement_paragraph(results, result_file, writer, from_results),
         (
-            f"Tasks run from {started} to {finished}"
+            (f"Tasks finished from {finished[0]} to {finished[-1]}" if finished else "No task finished")
             + (" (`--quick`: tiny budgets, the numbers mean nothing)" if results["quick"] else "")
             + ". Each flow's sampling is `--policy.ode_solver` with `--policy.ode_steps` steps, one function "
             "evaluation (NFE) per Euler step; DP samples with its config's scheduler. Success over the evaluation "

@@ -3,6 +3,7 @@ eval run. Skipped only where MetaWorld is not installed (the set-up installs it:
 
 import json
 import os
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -15,8 +16,8 @@ pytest.importorskip("metaworld", reason="MetaWorld is not installed (this packag
 from helpers.commands import BIN, run
 from lerobot.utils.constants import ACTION, OBS_STATE, SUCCESS
 
+from experiments.metaworld import PAGE_SECTION, QUICK_BUDGET, sampling_settings
 from experiments.metaworld import main as benchmark_main
-from experiments.metaworld import sampling_settings
 from lerobot_rfmp.envs import METAWORLD_GYM_ID, MetaWorldStateEnvConfig
 from lerobot_rfmp.envs.metaworld_env import BLANK_FRAME, MetaWorldStateEnv
 from lerobot_rfmp.metaworld.record import RECORDING_FILE, record_metaworld
@@ -26,6 +27,7 @@ from lerobot_rfmp.policy.configuration_rfmp import SAMPLING_SETTINGS
 
 TASK = "reach-v3"
 CONFIG = Path(__file__).parents[2] / "configs" / "rfmp_metaworld.json"
+BENCHMARK = Path(__file__).parents[2] / "scripts" / "benchmark_metaworld.py"
 
 
 def _frames(root) -> pd.DataFrame:
@@ -181,3 +183,47 @@ def test_record_train_eval_end_to_end(tmp_path):
     )
     info = json.loads((eval_dir / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 2 and len(info["per_task"][0]["metrics"]["successes"]) == 2
+
+
+@pytest.mark.slow
+def test_quick_benchmark_trains_srfmp_and_evaluates_it_at_one_step_and_the_configs(tmp_path):
+    """`--policies srfmp` on reach-v3, tiny budgets: records, trains RFMP's config with `flow_type=srfmp`, evaluates
+    with `lerobot-eval` at one function evaluation and at the config's steps, times both, writes the page section;
+    `--from-results` writes it again from `results.json`."""
+    page = tmp_path / "metaworld.md"
+    marker = f"<!-- {PAGE_SECTION}: begin (written by scripts/benchmark_metaworld.py --page) -->"
+    page.write_text(f"# MetaWorld\n\n{marker}\nNot run yet.\n<!-- {PAGE_SECTION}: end -->\n\nHand-written.\n")
+    output_dir = tmp_path / "bench"
+    command = [sys.executable, BENCHMARK, "--output-dir", output_dir, "--tasks", TASK, "--policies", "srfmp"]
+    output = run(*command, "--quick", "--page", page, timeout=1200)
+    config_steps = json.loads(CONFIG.read_text())["policy"]["ode_steps"]
+    assert output.count("$ lerobot-train") == 1 and "--policy.flow_type=srfmp" in output
+    assert output.count("$ lerobot-eval") == 2 and f"--policy.ode_steps={config_steps}" in output
+    assert "--policy.ode_solver=euler --policy.ode_steps=1" in output
+
+    run_dir = output_dir / "runs" / TASK / "srfmp"
+    trained = json.loads((run_dir / "train" / "checkpoints" / "last" / "pretrained_model" / "config.json").read_text())
+    assert trained["flow_type"] == "srfmp"
+    results = json.loads((output_dir / "results.json").read_text())
+    assert results["quick"] and results["environment"]["cpu"] and [r["task"] for r in results["results"]] == [TASK]
+    runs = results["results"][0]["policies"]
+    assert set(runs) == {"srfmp", "srfmp_nfe1"}
+    assert runs["srfmp"]["sampling_settings"] == sampling_settings("rfmp")
+    assert runs["srfmp_nfe1"]["sampling_settings"] == sampling_settings("rfmp") | {"ode_steps": 1}
+    for folder, run_result in (("eval", runs["srfmp"]), ("eval_nfe1", runs["srfmp_nfe1"])):
+        assert json.loads((run_dir / folder / "sampling_settings.json").read_text()) == run_result["sampling_settings"]
+        assert run_result["method"] == "srfmp" and run_result["n_episodes"] == QUICK_BUDGET.eval_episodes
+        assert run_result["train_steps"] == QUICK_BUDGET.steps and run_result["replan"]["median_ms"] > 0
+    section = page.read_text()
+    assert section.endswith("\n\nHand-written.\n") and "Not run yet." not in section
+    assert (
+        f"| {TASK} | SRFMP | euler, 1 step |" in section
+        and f"| {TASK} | SRFMP | euler, {config_steps} steps |" in section
+    )
+    assert "Mean success: SRFMP (euler" in section and "--policies srfmp --quick --page" in section
+
+    # A second call finds the task finished and trains nothing; --from-results only writes the page.
+    assert "$ lerobot-" not in run(*command, "--quick", timeout=600)
+    page.write_text(f"{marker}\n<!-- {PAGE_SECTION}: end -->\n")
+    benchmark_main(["--from-results", str(output_dir / "results.json"), "--page", str(page)])
+    assert f"| {TASK} | SRFMP | euler, 1 step |" in page.read_text()
