@@ -70,6 +70,19 @@ def test_benchmark_retime_refuses_tasks_without_a_finished_run(tmp_path, capsys)
     assert stop.value.code == 2 and "['reach-v3'] have no result.json" in capsys.readouterr().err
 
 
+def test_benchmark_refuses_a_page_without_its_section_and_a_missing_output_dir_before_any_run(tmp_path, capsys):
+    page = tmp_path / "page.md"
+    page.write_text("# No markers\n")
+    for argv, message in [
+        (["--output-dir", str(tmp_path / "bench"), "--page", str(page)], "--page: The page must hold the section"),
+        (["--policies", "srfmp"], "--output-dir are required"),
+    ]:
+        with pytest.raises(SystemExit) as stop:
+            benchmark_main(argv)
+        assert stop.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "bench").exists()
+
+
 def test_recording_is_reproducible(recording, tmp_path):
     again = record_metaworld(TASK, episodes=3, root=tmp_path / "again", seed=7)
     first, second = _frames(recording.root), _frames(again.root)
