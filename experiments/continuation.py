@@ -3,18 +3,21 @@ demonstrations' starts with the chunk continuation's settings switched on and of
 success, DTWD, the jerk over the demonstrations' own, LDLJ and the largest distance of a raw action from the
 manifold, as a Markdown table and JSON.
 
-`python scripts/compare_chunk_continuation.py --run NAME=CHECKPOINT:SHAPE:LASA_VARIANT ... --output FILE.json`
+`python scripts/compare_chunk_continuation.py --run NAME=CHECKPOINT:SHAPE:LASA_VARIANT ... --output FILE.json`; with
+`--page docs/smooth-motions.md` it also writes the page's measured section (`continuation_section`), and
+`--from-results FILE.json --page docs/smooth-motions.md` writes it from an earlier run's file without running.
 """
 
 import argparse
 import dataclasses
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
+from experiments import pages
 from experiments.commands import check_output_files
+from experiments.inference_benchmark import uptime
 from lerobot_rfmp.policy.configuration_rfmp import CONTINUATION_SETTINGS, RFMPConfig
 
 # The settings of the chunk continuation and the replanning cadence (`n_action_steps`), at RFMPConfig's defaults:
@@ -59,6 +62,8 @@ VARIANTS = {
 BEFORE = "as sampled (no continuation)"
 DEFAULT = "default (blend + refit with the jerk penalty + start from the state, replanned every step)"
 TEMPERATURES = (0.25, 1.0)
+PAGE_SECTION = "continuation-results"  # the section of docs/smooth-motions.md that `--page` writes
+SCRIPT = "scripts/compare_chunk_continuation.py"
 
 
 def compare(
@@ -191,30 +196,94 @@ def parse_run(text: str) -> tuple[str, tuple[Path, str, str]]:
     return name, (Path(parts[0]), parts[1], parts[2])
 
 
+def variant_settings(variants: dict[str, dict]) -> list[str]:
+    """Each compared option as a Markdown list item: its name and the settings in which it differs from the default
+    (the default's: all of them)."""
+    default = VARIANTS[DEFAULT]
+    lines = []
+    for name, settings in variants.items():
+        changed = {key: value for key, value in settings.items() if default.get(key) != value}
+        listed = ", ".join(f"`{key}={value}`" for key, value in (changed or settings).items())
+        lines.append(f"- {name}: {listed if changed else 'the policy defaults, ' + listed}")
+    return lines
+
+
+def continuation_section(results: dict, result_file: Path, writer: dict, from_results: bool) -> str:
+    """The measured section of docs/smooth-motions.md: who measured it (`pages.measurement_paragraph`), the runs and
+    the draws, the options compared, a row per run, temperature and option (`table_line`), and the replan times.
+
+    Args:
+        results: The result file of `main`: "settings", "variants", "rows", "replan_ms", and where recorded
+            "environment" and "uptime".
+        result_file: The file `results` was read from or written to.
+        writer: `inference_benchmark.environment` of the command writing the section.
+        from_results: Whether the section is written from an existing result file.
+    """
+    settings, rows = results["settings"], results["rows"]
+    runs = "; ".join(
+        f"{name}: `{checkpoint}`, {shape} on {variant}"
+        for name, (checkpoint, shape, variant) in settings["runs"].items()
+    )
+    draws = settings["draws"]
+    described = (
+        f"Runs: {runs}. From each demonstration start, {draws} rollout{'s' if draws > 1 else ''} (draw k from start i "
+        f"with seed k n + i, n the number of starts) at each sampling temperature "
+        f"({', '.join(f'{t:g}' for t in settings['temperatures'])}) and option; "
+        f"{sum(row['wall_s'] for row in rows):.0f} s of rollouts in all. The options:"
+    )
+    replans = [
+        f"- {name}: {timing['plain_ms']:.2f} ms as sampled, {timing['continued_ms']:.2f} ms continued"
+        for name, timing in results["replan_ms"].items()
+    ]
+    return "\n\n".join(
+        [
+            pages.measurement_paragraph(results, result_file, writer, from_results),
+            "\n".join([described, *variant_settings(results["variants"])]),
+            "\n".join([TABLE_HEADER, *(table_line(row) for row in rows)]),
+            "\n".join(["One replan at batch size 1, median (`replan_times`):", *replans]),
+        ]
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument(
-        "--run", type=parse_run, action="append", required=True, help="NAME=CHECKPOINT:SHAPE:LASA_VARIANT"
-    )
+    parser.add_argument("--run", type=parse_run, action="append", help="NAME=CHECKPOINT:SHAPE:LASA_VARIANT")
     parser.add_argument("--temperatures", type=float, nargs="+", default=list(TEMPERATURES))
     parser.add_argument(
         "--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS), help="the options compared (all)"
     )
     parser.add_argument("--draws", type=int, default=1, help="rollouts from each start, with other seeds (1)")
-    parser.add_argument("--output", type=Path, required=True, help="the JSON file of the rows")
+    parser.add_argument("--output", type=Path, help="the JSON file of the rows")
     parser.add_argument("--figure", type=Path, help="a PNG of the rollouts before and after (R^2 and S^2 runs)")
+    pages.add_page_arguments(parser)
     args = parser.parse_args(argv)
+    pages.check_page_arguments(parser, args, PAGE_SECTION, {"--run": args.run, "--output": args.output})
+    if args.from_results is not None:
+        pages.section_from_results(args.from_results, args.page, PAGE_SECTION, continuation_section, SCRIPT, argv)
+        return
     check_output_files(parser, {"--output": args.output, "--figure": args.figure})
     print(TABLE_HEADER, flush=True)
     runs = dict(args.run)
     variants = {name: VARIANTS[name] for name in args.variants}
+    loads = [("before", uptime())]
     rows = compare(runs, args.temperatures, variants, draws=args.draws)
     timings = {name: replan_times(*run) for name, run in runs.items()}
+    loads.append(("after", uptime()))
     print("\nOne replan at batch size 1, median ms (plain / continued):")
     for name, timing in timings.items():
         print(f"  {name}: {timing['plain_ms']:.2f} / {timing['continued_ms']:.2f}")
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps({"variants": variants, "rows": rows, "replan_ms": timings}, indent=1))
+    results = {
+        "settings": {
+            "runs": {name: [str(checkpoint), shape, variant] for name, (checkpoint, shape, variant) in runs.items()},
+            "temperatures": args.temperatures,
+            "draws": args.draws,
+        },
+        "variants": variants,
+        "rows": rows,
+        "replan_ms": timings,
+        "uptime": loads,
+    }
     if args.figure is not None:
         plot_before_after(rows, args.figure, temperature=args.temperatures[0])
-    print(f"Wrote {args.output}")
+        print(f"Wrote {args.figure}")
+    pages.write_results(results, args.output, args.page, PAGE_SECTION, continuation_section, SCRIPT, argv)

@@ -18,6 +18,8 @@ from pathlib import Path
 from experiments.commands import check_output_files
 from experiments.inference_benchmark import BFLOAT16_FLAGS, environment
 
+Render = Callable[[dict, Path, dict, bool], str]
+
 
 def section_markers(name: str, command: str) -> tuple[str, str]:
     """The begin and end comments of the section `name`, which `command` writes."""
@@ -143,7 +145,7 @@ def section_from_results(
     result_file: Path,
     page: Path,
     section: str,
-    render: Callable[[dict, Path, dict, bool], str],
+    render: Render,
     script: str,
     argv: list[str] | None,
 ) -> None:
@@ -152,3 +154,31 @@ def section_from_results(
     results = json.loads(result_file.read_text())
     write_section(page, section, render(results, result_file, environment(command_line(script, argv)), True))
     print(f"Wrote the section {section} of {page} from {result_file}")
+
+
+def write_results(
+    results: dict,
+    result_file: Path,
+    page: Path | None,
+    section: str,
+    render: Render,
+    script: str,
+    argv: list[str] | None,
+) -> str:
+    """After a measurement: record the measuring command's environment (`script` with `argv`) in `results`, write
+    them to `result_file`, print `render(results, result_file, environment, False)` and with `page` replace its
+    `section` by it.
+
+    Returns:
+        The rendered section.
+    """
+    results["environment"] = environment(command_line(script, argv))
+    result_file.parent.mkdir(parents=True, exist_ok=True)
+    result_file.write_text(json.dumps(results, indent=1))
+    content = render(results, result_file, results["environment"], False)
+    print(content)
+    print(f"Wrote {result_file}")
+    if page is not None:
+        write_section(page, section, content)
+        print(f"Wrote the section {section} of {page}")
+    return content

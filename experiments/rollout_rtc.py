@@ -36,14 +36,13 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from experiments.commands import run_command
-from experiments.inference_benchmark import environment, uptime
+from experiments.inference_benchmark import uptime
 from experiments.pages import (
     add_page_arguments,
     check_page_arguments,
-    command_line,
     measurement_paragraph,
     section_from_results,
-    write_section,
+    write_results,
 )
 from lerobot_rfmp.envs.lasa_env import DEFAULT_EPISODE_LENGTH, STARTS, project_action
 from lerobot_rfmp.lasa import ALL_VARIANTS, AVAILABLE_SHAPES, load_demonstrations
@@ -386,17 +385,9 @@ def save_results(
     results: dict, output_dir: Path, script: str, argv: list[str] | None, page: Path | None, section: str
 ) -> None:
     """Write `output_dir`/results.json (with the measuring command's `environment`) and results.md, print the
-    table, and with `page` replace its `section` by `rollout_section`."""
-    results["environment"] = environment(command_line(script, argv))
-    report = table(results["rows"])
-    print(report)
-    result_file = output_dir / "results.json"
-    result_file.write_text(json.dumps(results, indent=1))
-    (output_dir / "results.md").write_text(report + "\n")
-    print(f"Wrote {result_file} and results.md")
-    if page is not None:
-        write_section(page, section, rollout_section(results, result_file, results["environment"], False))
-        print(f"Wrote the section {section} of {page}")
+    section, and with `page` replace its `section` by `rollout_section` (`pages.write_results`)."""
+    write_results(results, output_dir / "results.json", page, section, rollout_section, script, argv)
+    (output_dir / "results.md").write_text(table(results["rows"]) + "\n")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -15,7 +15,7 @@ from pathlib import Path
 from experiments import pages
 from experiments.commands import check_output_files, run_command
 from experiments.definitions import lasa_eval_command
-from experiments.inference_benchmark import environment, uptime
+from experiments.inference_benchmark import uptime
 from experiments.main_job import VARIANT_SYMBOLS
 from lerobot_rfmp.lasa import ALL_VARIANTS, AVAILABLE_SHAPES, load_demonstrations
 
@@ -198,13 +198,7 @@ def main(argv: list[str] | None = None) -> None:
         "runs": evaluated,
         "wall_s": time.perf_counter() - start,
         "uptime": loads,
-        "environment": environment(pages.command_line(SCRIPT, argv)),
     }
-    result_file = args.output_dir / "results.json"
-    result_file.write_text(json.dumps(results, indent=1))
-    section = camera_section(results, result_file, results["environment"], False)
-    print(section)
-    if args.page is not None:
-        pages.write_section(args.page, PAGE_SECTION, section)
-        print(f"Wrote the section {PAGE_SECTION} of {args.page}")
-    print(f"Wrote {result_file}")
+    pages.write_results(
+        results, args.output_dir / "results.json", args.page, PAGE_SECTION, camera_section, SCRIPT, argv
+    )

@@ -7,7 +7,7 @@ import os
 import pytest
 from helpers.measurements import made_up_environment
 
-from experiments import async_inference, rollout_rtc
+from experiments import async_inference, continuation, rollout_rtc
 from experiments.pages import check_section, replace_section, section_markers, write_section
 from experiments.rollout_rtc import rollout_section
 
@@ -178,3 +178,64 @@ def test_after_the_runs_the_results_and_the_section_are_written_with_the_measuri
     assert f"Measured by `{saved['environment']['command']}` on {saved['environment']['date']}" in text
     assert f"result file `{tmp_path / 'results.json'}`." in text and "Section written by" not in text
     assert "old numbers" not in text and "| rtc | 2 | 7 |" in text
+
+
+def made_up_continuation_results() -> dict:
+    row = {
+        "run": "S S^2",
+        "temperature": 0.25,
+        "variant": continuation.DEFAULT,
+        "pc_success": 100.0,
+        "dtwd_mean": 0.6612,
+        "jerk_ratio_mean": 0.84,
+        "jerk_ratio_max": 2.5,
+        "ldlj_mean": -12.3,
+        "largest_norm_deviation": 1.2e-7,
+        "select_action_ms_mean": 2.5,
+        "wall_s": 40.0,
+    }
+    before = {**row, "variant": continuation.BEFORE, "jerk_ratio_mean": 812.0, "wall_s": 20.0}
+    return {
+        "settings": {"runs": {"S S^2": ["/ckpt", "Sshape", "sphere"]}, "temperatures": [0.25], "draws": 3},
+        "variants": {name: continuation.VARIANTS[name] for name in (continuation.BEFORE, continuation.DEFAULT)},
+        "rows": [before, row],
+        "replan_ms": {"S S^2": {"plain_ms": 1.5, "continued_ms": 2.75}},
+        "uptime": [["before", "load average: 1.00"], ["after", "load average: 2.00"]],
+        "environment": ENVIRONMENT,
+    }
+
+
+def test_the_continuation_comparison_writes_its_section_from_a_result_file(tmp_path):
+    result_file = tmp_path / "results.json"
+    result_file.write_text(json.dumps(made_up_continuation_results()))
+    page = tmp_path / "page.md"
+    begin, end = section_markers(continuation.PAGE_SECTION, "x")
+    page.write_text(f"Before.\n{begin}\nold numbers\n{end}\nAfter.\n")
+    continuation.main(["--from-results", str(result_file), "--page", str(page)])
+    text = page.read_text()
+    assert "old numbers" not in text and text.startswith(f"Before.\n{begin}\nMeasured by `{ENVIRONMENT['command']}`")
+    assert "Runs: S S^2: `/ckpt`, Sshape on sphere. From each demonstration start, 3 rollouts" in text
+    assert "(0.25) and option; 60 s of rollouts in all" in text
+    # As sampled names the settings it changes; the default changes none.
+    assert "- as sampled (no continuation): `n_action_steps=4`, `continuation_schedule=zeros`, `smoothing_" in text
+    assert f"- {continuation.DEFAULT}: the policy defaults, `n_action_steps=1`, " in text
+    assert f"| S S^2 | 0.25 | {continuation.DEFAULT} | 100 | 0.66 | 0.8, 2.5 | -12.30 | 1.2e-07 | 2.50 |" in text
+    assert text.endswith(f"- S S^2: 1.50 ms as sampled, 2.75 ms continued\n{end}\nAfter.\n")
+    assert "--from-results" in text.split("Section written by")[1]
+
+
+def test_the_continuation_comparison_refuses_its_arguments_before_any_run(tmp_path, capsys):
+    page = tmp_path / "page.md"
+    page.write_text("# No markers\n")
+    for argv, message in [
+        (
+            ["--run", f"S={tmp_path}:Sshape:sphere", "--output", str(tmp_path / "r.json"), "--page", str(page)],
+            "--page: The page must hold",
+        ),
+        (["--output", str(tmp_path / "r.json")], "--run and --output are required"),
+        (["--from-results", str(page)], "--from-results writes a page: pass --page too"),
+    ]:
+        with pytest.raises(SystemExit):
+            continuation.main(argv)
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "r.json").exists()
