@@ -9,6 +9,8 @@ Every (experiment, policy, seed) run trains with `lerobot-train` and the configs
 from the demonstrations' starts (DTWD) and from random nearby starts (generalization, jerkiness). A finished run
 keeps its `result.json` and is not redone: an interrupted reproduction resumes where it stopped. `--quick` runs one
 experiment per table (or those given) on `QUICK_BUDGET`: it checks the whole pipeline, its numbers mean nothing.
+`--page` writes the tables of the chosen experiments into a page's section `reproduction-results`
+(`reproduction_section`), after the runs or, with `--from-results`, from an earlier run's `results.json`.
 """
 
 import argparse
@@ -18,6 +20,7 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
+from experiments import pages
 from experiments.commands import run_command
 from experiments.definitions import (
     PAPER_SAMPLING,
@@ -34,8 +37,12 @@ from experiments.definitions import (
     train_command,
 )
 from experiments.figures import plot_flows, plot_rollouts
+from experiments.inference_benchmark import uptime
 from experiments.summary import summarize, targets
 from experiments.tables import paper_tables
+
+PAGE_SECTION = "reproduction-results"  # the section of a docs page that `--page` writes
+SCRIPT = "scripts/reproduce_paper.py"
 
 
 def evaluate_run(checkpoint: Path, policy: str, experiment: Experiment, seed: int, budget: Budget, device: str) -> dict:
@@ -110,11 +117,10 @@ def run_experiment(
     return result
 
 
-def write_report(results: list[dict], output_dir: Path, quick: bool) -> None:
-    """`results.json` (summary and targets), `tables.md` and the figures of the given runs."""
+def write_report(results: list[dict], output_dir: Path, quick: bool) -> dict:
+    """`tables.md` and the figures of the given runs; returns the report of `results.json`: summary and targets."""
     summary = summarize(results)
     report = {"summary": summary, "targets": targets(summary), "quick": quick}
-    (output_dir / "results.json").write_text(json.dumps(report, indent=1))
     (output_dir / "tables.md").write_text(paper_tables(summary))
     plot_flows(results, output_dir, output_dir / "fig1_flows.png")
     for figure, table, title in (
@@ -123,6 +129,41 @@ def write_report(results: list[dict], output_dir: Path, quick: bool) -> None:
         ("fig5_visuomotor.png", "visuomotor", "Visuomotor RFMP (top) and DP (bottom)"),
     ):
         plot_rollouts(results, TABLES[table], output_dir / figure, title)
+    return report
+
+
+def reproduction_section(results: dict, result_file: Path, writer: dict, from_results: bool) -> str:
+    """The measured section of a page: who measured it (`pages.measurement_paragraph`), what ran, and the tables
+    (`tables.paper_tables`) of the tables of `TABLES` that hold a chosen experiment.
+
+    Args:
+        results: A `results.json` of `main`: "summary", "quick", and where recorded "settings" (the chosen
+            experiments, policies, seeds, budget, device), "environment" and "uptime".
+        result_file: The file `results` was read from or written to.
+        writer: `inference_benchmark.environment` of the command writing the section.
+        from_results: Whether the section is written from an existing result file.
+    """
+    settings = results.get("settings")
+    chosen = set(settings["experiments"]) if settings else set(results["summary"])
+    tables = tuple(name for name, experiments in TABLES.items() if chosen & {e.name for e in experiments})
+    described = (
+        "The run's settings are not recorded in its result file."
+        if settings is None
+        else (
+            f"Experiments {', '.join(settings['experiments'])}; policies {', '.join(settings['policies'])}; seeds "
+            f"{', '.join(map(str, settings['seeds']))}; device {settings['device']}; budget "
+            + ", ".join(f"`{key}` {value}" for key, value in settings["budget"].items())
+            + " (None: the configs' training settings, every demonstration start, the environment's episode length)."
+        )
+    )
+    if results["quick"]:
+        described += " `--quick`: tiny budgets that check the pipeline; the numbers mean nothing."
+    described += (
+        " The tables pool the finished runs of these experiments under the output directory; a policy without one"
+        " is n/a."
+    )
+    paragraphs = [pages.measurement_paragraph(results, result_file, writer, from_results), described]
+    return "\n\n".join([*paragraphs, paper_tables(results["summary"], tables).strip("\n")])
 
 
 def choose_experiments(choices: list[str] | None, quick: bool) -> list[Experiment]:
@@ -142,9 +183,9 @@ def choose_experiments(choices: list[str] | None, quick: bool) -> list[Experimen
     return list(dict.fromkeys(chosen))  # T_a = 8 is in two tables
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--output-dir", type=Path, required=True)
+    parser.add_argument("--output-dir", type=Path)
     parser.add_argument("--quick", action="store_true", help="one experiment per table on tiny budgets (minutes)")
     parser.add_argument(
         "--experiments",
@@ -156,7 +197,12 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     parser.add_argument("--steps", type=int, help="training steps of every run (default: the configs')")
     parser.add_argument("--batch-size", type=int, help="training batch size of every run (default: the configs')")
-    args = parser.parse_args()
+    pages.add_page_arguments(parser)
+    args = parser.parse_args(argv)
+    pages.check_page_arguments(parser, args, PAGE_SECTION, {"--output-dir": args.output_dir})
+    if args.from_results is not None:
+        pages.section_from_results(args.from_results, args.page, PAGE_SECTION, reproduction_section, SCRIPT, argv)
+        return
     try:
         experiments = choose_experiments(args.experiments, args.quick)
     except ValueError as error:
@@ -166,6 +212,7 @@ def main() -> None:
     args.output_dir.mkdir(parents=True, exist_ok=True)
     runs = [(e, p, s) for e in experiments for p in args.policies for s in seeds]
     results, start = [], time.perf_counter()
+    loads = [("before", uptime())]
     for k, (experiment, policy, seed) in enumerate(runs, 1):
         tic = time.perf_counter()
         print(f"[{k}/{len(runs)}] {experiment.name} {policy} seed {seed}", flush=True)
@@ -174,10 +221,18 @@ def main() -> None:
             f"[{k}/{len(runs)}] done in {time.perf_counter() - tic:.0f} s ({time.perf_counter() - start:.0f} s in all)",
             flush=True,
         )
+    loads.append(("after", uptime()))
     # The report covers every finished run under the output directory, also those of earlier invocations.
     finished = [json.loads(p.read_text()) for p in sorted((args.output_dir / "runs").glob("*/*/*/result.json"))]
-    write_report(finished, args.output_dir, args.quick)
-    print((args.output_dir / "tables.md").read_text())
-    print(
-        f"Wrote {args.output_dir / 'results.json'}, tables.md and the figures in {time.perf_counter() - start:.0f} s."
-    )
+    report = write_report(finished, args.output_dir, args.quick)
+    report["settings"] = {
+        "experiments": [e.name for e in experiments],
+        "policies": args.policies,
+        "seeds": seeds,
+        "device": args.device,
+        "budget": asdict(budget),
+    }
+    report["uptime"] = loads
+    result_file = args.output_dir / "results.json"
+    pages.write_results(report, result_file, args.page, PAGE_SECTION, reproduction_section, SCRIPT, argv)
+    print(f"Wrote {result_file}, tables.md and the figures in {time.perf_counter() - start:.0f} s.")

@@ -64,7 +64,16 @@ def metric_table(title: str, experiments: list[Experiment], summary: dict) -> st
     lines += table(
         "Training steps x batch size; seeds", cell=lambda s: f"{', '.join(s['train_steps_x_batch'])}; {s['seeds']}"
     )
+    lines += table(
+        "`lerobot-train` wall time (s): mean over the seeds; one prediction step at batch size 1 (ms): median",
+        cell=lambda s: f"{_wall(s['train_wall_s'])}; {s['inference_median_ms']:.1f}",
+        rows=POLICIES,  # the temperature changes neither
+    )
     return "\n".join(lines)
+
+
+def _wall(stats: dict | None) -> str:
+    return "n/a" if stats is None else f"{stats['mean']:.0f}"
 
 
 def inference_table(summary: dict) -> str:
@@ -83,16 +92,24 @@ def inference_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def paper_tables(summary: dict) -> str:
-    """Tables I-IV of the reproduction, as `tables.md` has them."""
-    tables = [
-        metric_table("Table I: trajectory-based policies, T_a = 8", TABLES["trajectory"], summary),
-        metric_table("Table II: prediction horizon T_a in {2, 4, 8}, T_e = T_a / 2", TABLES["horizon"], summary),
-        inference_table(summary),
-        metric_table("Table IV: visuomotor policies", TABLES["visuomotor"], summary),
-        metric_table("Orientations and full poses (not in the paper)", TABLES["poses"], summary),
-    ]
-    return "\n".join(tables)
+# The title of each table of `TABLES` in the reproduction's report.
+TABLE_TITLES = {
+    "trajectory": "Table I: trajectory-based policies, T_a = 8",
+    "horizon": "Table II: prediction horizon T_a in {2, 4, 8}, T_e = T_a / 2",
+    "visuomotor": "Table IV: visuomotor policies",
+    "poses": "Orientations and full poses (not in the paper)",
+}
+
+
+def paper_tables(summary: dict, tables: tuple[str, ...] = tuple(TABLES)) -> str:
+    """Tables I-IV of the reproduction and the poses' table, as `tables.md` has them; only those of `tables` (names
+    of `TABLES`), Table III with Table II."""
+    chosen = []
+    for name in tables:
+        chosen.append(metric_table(TABLE_TITLES[name], TABLES[name], summary))
+        if name == "horizon":
+            chosen.append(inference_table(summary))
+    return "\n".join(chosen)
 
 
 def main_job_table(results: dict, variants: list[str]) -> str:

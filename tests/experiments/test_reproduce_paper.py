@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers.commands import run
+from helpers.measurements import made_up_environment
 
+from experiments import reproduction
 from experiments.definitions import (
     QUICK_EXPERIMENTS,
     TABLES,
@@ -19,6 +21,7 @@ from experiments.definitions import (
     observation_type,
     train_command,
 )
+from experiments.pages import section_markers
 from experiments.reproduction import choose_experiments
 from experiments.summary import summarize
 
@@ -85,10 +88,10 @@ def evaluated_starts(dtwd: float) -> dict:
     return {start: {"metrics": [metrics], "is_success": [True]} for start in ("demo", "random")}
 
 
-def rfmp_result(seed: int, dtwd: float, paper_sampling_dtwd: float) -> dict:
+def rfmp_result(seed: int, dtwd: float, paper_sampling_dtwd: float, variant: str = "euclidean") -> dict:
     """An RFMP run's result.json: the rollouts at the config's temperature, and at 1 under "rfmp_paper_sampling"."""
     return {
-        "experiment": {"shape": "Sshape", "variant": "euclidean"},
+        "experiment": {"shape": "Sshape", "variant": variant},
         "policy": "rfmp",
         "seed": seed,
         "inference": {"median_ms": 1.0, "p90_ms": 1.2},
@@ -118,6 +121,50 @@ def test_experiments_are_chosen_by_table_or_name_each_once():
     assert choose_experiments(None, quick=True) == QUICK_EXPERIMENTS
     with pytest.raises(ValueError, match="unknown experiment 'sshape'"):
         choose_experiments(["sshape"], quick=False)
+
+
+def test_the_chosen_experiments_tables_are_written_into_a_page_from_a_result_file(tmp_path):
+    results = [rfmp_result(0, 1.5, 2.0, "orientation"), rfmp_result(0, 0.5, 1.0, "pose")]
+    report = {
+        "summary": summarize(results),
+        "quick": False,
+        "settings": {
+            "experiments": ["sshape_orientation_ta8", "sshape_pose_ta8"],
+            "policies": ["rfmp"],
+            "seeds": [0],
+            "device": "cpu",
+            "budget": {"steps": None, "random_starts": 20},
+        },
+        "environment": made_up_environment("OMP_NUM_THREADS=1 python scripts/reproduce_paper.py --page P"),
+    }
+    result_file = tmp_path / "results.json"
+    result_file.write_text(json.dumps(report))
+    page = tmp_path / "page.md"
+    begin, end = section_markers(reproduction.PAGE_SECTION, "x")
+    page.write_text(f"Before.\n{begin}\nold numbers\n{end}\nAfter.\n")
+    reproduction.main(["--from-results", str(result_file), "--page", str(page)])
+    text = page.read_text()
+    assert "old numbers" not in text and "Measured by `OMP_NUM_THREADS=1 python scripts/reproduce_paper.py" in text
+    assert "Experiments sshape_orientation_ta8, sshape_pose_ta8; policies rfmp; seeds 0; device cpu" in text
+    assert "`steps` None, `random_starts` 20" in text and "--quick" not in text
+    # Only the poses' table: the other tables hold no chosen experiment.
+    assert "### Orientations and full poses (not in the paper)" in text and "Table I" not in text
+    assert "| RFMP | 1.50 ± 0.00 (1.50) | 0.50 ± 0.00 (0.50) |" in text
+    assert "| DP | n/a | n/a |" in text and "| RFMP | 1; 1.0 | 1; 1.0 |" in text
+    assert text.endswith(f"\n{end}\nAfter.\n") and "Section written by" in text
+
+
+def test_the_reproduction_refuses_its_page_arguments_before_any_run(tmp_path, capsys):
+    page = tmp_path / "page.md"
+    page.write_text("# No markers\n")
+    for argv, message in [
+        (["--output-dir", str(tmp_path / "out"), "--page", str(page)], "--page: The page must hold"),
+        (["--experiments", "poses"], "--output-dir are required"),
+    ]:
+        with pytest.raises(SystemExit):
+            reproduction.main(argv)
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.slow
