@@ -72,26 +72,31 @@ def methods_of(experiment: Experiment) -> list[Method]:
     return [method for method in METHODS if experiment.variant == "sphere" or not method.sphere_only]
 
 
+def method_directory(output_dir: Path, experiment: Experiment, method: Method, steps: int) -> Path:
+    """Where a method's training on a dataset for `steps` steps and its evaluations go."""
+    return output_dir / experiment.name / f"{method.name}_{steps}_steps"
+
+
 def train_method(
     method: Method, experiment: Experiment, output_dir: Path, data_dir: Path, steps: int, seed: int
 ) -> dict:
     """Train one method on one dataset unless its checkpoint exists; its checkpoint and training wall time."""
     logs = output_dir / "logs"
     repo_id, root = prepare_dataset(method.policy, experiment, data_dir, logs)
-    run_dir = output_dir / experiment.name / f"{method.name}_{steps}_steps"
+    run_dir = method_directory(output_dir, experiment, method, steps)
     wall_time_file = run_dir / "train_wall_s.json"
     if not checkpoint_path(run_dir).exists():
         budget = Budget(steps=steps, num_workers=0)
         command = train_command(method.policy, experiment, seed, repo_id, root, run_dir / "train", budget, "cpu")
         command += [f"--{key}={value}" for key, value in method.train_flags.items()]
         wall_time_file.parent.mkdir(parents=True, exist_ok=True)
-        seconds = run_command(command, logs / f"train_{experiment.name}_{method.name}.log")
+        seconds = run_command(command, logs / f"train_{run_dir.parent.name}_{run_dir.name}.log")
         wall_time_file.write_text(json.dumps(seconds))
     return {"checkpoint": str(checkpoint_path(run_dir)), "train_wall_s": json.loads(wall_time_file.read_text())}
 
 
 def evaluate_method(
-    method: Method, experiment: Experiment, checkpoint: Path, function_evaluations: int, output_dir: Path
+    method: Method, experiment: Experiment, checkpoint: Path, function_evaluations: int, output_dir: Path, steps: int
 ) -> dict:
     """`lerobot-eval`'s success from the demonstration starts, the DTWD of the same rollouts run in this process and
     the replan time, sampling with `function_evaluations` network evaluations, unless the evaluation's `row.json`
@@ -103,7 +108,7 @@ def evaluate_method(
     overrides = method.evaluation_overrides(function_evaluations)
     obs_type = observation_type(method.policy, experiment)
     name = f"nfe{function_evaluations}"
-    eval_dir = output_dir / experiment.name / method.name / f"eval_{name}"
+    eval_dir = method_directory(output_dir, experiment, method, steps) / f"eval_{name}"
     row_file = eval_dir / "row.json"
     if row_file.exists():
         return json.loads(row_file.read_text())
@@ -112,7 +117,9 @@ def evaluate_method(
             checkpoint, experiment.shape, experiment.variant, "demo", DEMO_STARTS, 0, eval_dir, overrides
         )
         command.append(f"--env.obs_type={obs_type}")
-        run_command(command, output_dir / "logs" / f"eval_{experiment.name}_{method.name}_{name}.log")
+        run_command(
+            command, output_dir / "logs" / f"eval_{eval_dir.parent.parent.name}_{eval_dir.parent.name}_{name}.log"
+        )
     info = json.loads((eval_dir / "eval_info.json").read_text())
     loaded = load_policy(checkpoint, overrides=overrides)
     demonstrations = load_demonstrations(experiment.shape, experiment.variant)
@@ -268,7 +275,8 @@ def main(argv: list[str] | None = None) -> None:
         results["datasets"][experiment.name]["methods"][method.name] = trained
         checkpoint = Path(trained["checkpoint"])
         trained["evaluations"] = [
-            evaluate_method(method, experiment, checkpoint, nfe, args.output_dir) for nfe in FUNCTION_EVALUATIONS
+            evaluate_method(method, experiment, checkpoint, nfe, args.output_dir, args.steps)
+            for nfe in FUNCTION_EVALUATIONS
         ]
         args.results.parent.mkdir(parents=True, exist_ok=True)
         args.results.write_text(json.dumps(results, indent=1))

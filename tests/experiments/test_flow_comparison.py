@@ -11,6 +11,7 @@ from experiments.flow_comparison import (
     METHODS,
     cpu_description,
     merged_results,
+    method_directory,
     methods_of,
     write_page,
 )
@@ -85,3 +86,9 @@ def test_a_run_keeps_the_other_datasets_of_the_results_file_with_the_run_that_me
     assert results["datasets"][first] == {"command": "old", "date": "d0", "steps": 1500, **earlier["datasets"][first]}
     assert results["datasets"][second]["methods"] == {} and results["datasets"][second]["steps"] == 5000
     assert results["command"] == "new" and list(results["datasets"]) == [first, second]
+
+
+def test_each_number_of_training_steps_trains_and_evaluates_in_its_own_folder(tmp_path):
+    experiment, method = DATASETS[0], METHODS[0]
+    short, long = (method_directory(tmp_path, experiment, method, steps) for steps in (1500, 5000))
+    assert short != long and short.parent == long.parent == tmp_path / experiment.name
