@@ -24,7 +24,7 @@ import numpy as np
 
 from experiments.commands import run_command
 from experiments.inference_benchmark import uptime
-from experiments.pages import check_page_arguments, section_from_results
+from experiments.pages import parse_arguments
 from experiments.rollout_rtc import (
     RolloutSettings,
     measure_episode,
@@ -195,11 +195,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--chunk-size-threshold", type=float, default=0.5)
     parser.add_argument("--aggregate-fn-name", default="weighted_average")
     parser.add_argument("--inference-latency", type=float, default=1 / 30, help="the server's, in seconds")
-    args = parser.parse_args(argv)
-    check_page_arguments(parser, args, PAGE_SECTION, {"--checkpoint": args.checkpoint, "--output-dir": args.output_dir})
-    if args.from_results is not None:
-        script = "scripts/async_inference.py"
-        section_from_results(args.from_results, args.page, PAGE_SECTION, rollout_section, script, argv)
+    required = ("--checkpoint", "--output-dir")
+    args = parse_arguments(parser, argv, PAGE_SECTION, required, rollout_section, "scripts/async_inference.py")
+    if args is None:
         return
     settings = RolloutSettings(
         checkpoint=args.checkpoint.absolute(),  # the clients run in the output directory

@@ -255,11 +255,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--draws", type=int, default=1, help="rollouts from each start, with other seeds (1)")
     parser.add_argument("--output", type=Path, help="the JSON file of the rows")
     parser.add_argument("--figure", type=Path, help="a PNG of the rollouts before and after (R^2 and S^2 runs)")
-    pages.add_page_arguments(parser)
-    args = parser.parse_args(argv)
-    pages.check_page_arguments(parser, args, PAGE_SECTION, {"--run": args.run, "--output": args.output})
-    if args.from_results is not None:
-        pages.section_from_results(args.from_results, args.page, PAGE_SECTION, continuation_section, SCRIPT, argv)
+    args = pages.parse_arguments(parser, argv, PAGE_SECTION, ("--run", "--output"), continuation_section, SCRIPT)
+    if args is None:
         return
     check_output_files(parser, {"--output": args.output, "--figure": args.figure})
     print(TABLE_HEADER, flush=True)

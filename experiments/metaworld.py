@@ -399,11 +399,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--retime", action="store_true", help="only time the replans of the finished tasks again (`retime_task`)"
     )
-    pages.add_page_arguments(parser)
-    args = parser.parse_args(argv)
-    pages.check_page_arguments(parser, args, PAGE_SECTION, {"--output-dir": args.output_dir})
-    if args.from_results is not None:
-        pages.section_from_results(args.from_results, args.page, PAGE_SECTION, results_section, SCRIPT, argv)
+    args = pages.parse_arguments(parser, argv, PAGE_SECTION, ("--output-dir",), results_section, SCRIPT)
+    if args is None:
         return
     try:
         for task in args.tasks:

@@ -3,7 +3,7 @@
 A section is the text between the two HTML comments `<!-- NAME: begin ... -->` and `<!-- NAME: end -->` of a page:
 the command replaces that text and nothing else, so the hand-written explanation around it stays. Each section
 opens with what measured it (`measurement_paragraph`): the command, the date, the CPU and its bfloat16 flags, the
-load. A script takes `--page` and `--from-results` (`add_page_arguments`): the latter writes the section from an
+load. A script takes `--page` and `--from-results` (`parse_arguments`): the latter writes the section from an
 earlier run's result file without measuring again (`section_from_results`).
 """
 
@@ -134,6 +134,31 @@ def check_page_arguments(
             check_section(args.page, section)
         except ValueError as error:
             parser.error(f"--page: {error}")
+
+
+def parse_arguments(
+    parser: argparse.ArgumentParser,
+    argv: list[str] | None,
+    section: str,
+    required: tuple[str, ...],
+    render: Callable[[dict, Path, dict, bool], str],
+    script: str,
+) -> argparse.Namespace | None:
+    """A measuring script's arguments with `--page` and `--from-results` (`add_page_arguments`), checked before any
+    work (`check_page_arguments`: the flags `required` unless `--from-results`, a page that holds `section`).
+
+    Returns:
+        None where `--from-results` asked for the page's section only: it is written then (`section_from_results`
+        with `render`, as `script` with `argv`); the arguments otherwise.
+    """
+    add_page_arguments(parser)
+    args = parser.parse_args(argv)
+    values = {flag: getattr(args, flag.removeprefix("--").replace("-", "_")) for flag in required}
+    check_page_arguments(parser, args, section, values)
+    if args.from_results is None:
+        return args
+    section_from_results(args.from_results, args.page, section, render, script, argv)
+    return None
 
 
 def command_line(script: str, argv: list[str] | None) -> list[str]:

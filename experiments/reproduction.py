@@ -197,11 +197,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     parser.add_argument("--steps", type=int, help="training steps of every run (default: the configs')")
     parser.add_argument("--batch-size", type=int, help="training batch size of every run (default: the configs')")
-    pages.add_page_arguments(parser)
-    args = parser.parse_args(argv)
-    pages.check_page_arguments(parser, args, PAGE_SECTION, {"--output-dir": args.output_dir})
-    if args.from_results is not None:
-        pages.section_from_results(args.from_results, args.page, PAGE_SECTION, reproduction_section, SCRIPT, argv)
+    args = pages.parse_arguments(parser, argv, PAGE_SECTION, ("--output-dir",), reproduction_section, SCRIPT)
+    if args is None:
         return
     try:
         experiments = choose_experiments(args.experiments, args.quick)

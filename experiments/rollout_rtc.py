@@ -38,10 +38,8 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from experiments.commands import run_command
 from experiments.inference_benchmark import uptime
 from experiments.pages import (
-    add_page_arguments,
-    check_page_arguments,
     measurement_paragraph,
-    section_from_results,
+    parse_arguments,
     write_results,
 )
 from lerobot_rfmp.envs.lasa_env import DEFAULT_EPISODE_LENGTH, STARTS, project_action
@@ -341,8 +339,8 @@ def table(rows: list[dict]) -> str:
 
 def rollout_parser(description: str) -> argparse.ArgumentParser:
     """The arguments of every measurement of rollouts on `lasa_sim`: the checkpoint, the output directory, the
-    robot's shape, variant and kind of start, the seeds (one start each), the episode length, and the docs page to
-    write the results into (`--page`), after the runs or from an earlier run's result file (`--from-results`)."""
+    robot's shape, variant and kind of start, the seeds (one start each) and the episode length; `pages.parse_arguments`
+    adds the docs page to write the results into."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--checkpoint", type=Path, help="an RFMP checkpoint (.../pretrained_model)")
     parser.add_argument("--output-dir", type=Path, help="datasets, logs, runs/*.json, results.json")
@@ -351,7 +349,6 @@ def rollout_parser(description: str) -> argparse.ArgumentParser:
     parser.add_argument("--start", default="demo", choices=STARTS)
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(7)), help="one run per seed and setting")
     parser.add_argument("--episode-length", type=int, default=DEFAULT_EPISODE_LENGTH, help="control steps")
-    add_page_arguments(parser)
     return parser
 
 
@@ -398,12 +395,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--queue-threshold", type=int, help="default: half the checkpoint's horizon")
     parser.add_argument("--execution-horizon", type=int, help="default: the checkpoint's horizon")
     parser.add_argument("--extra", nargs=argparse.REMAINDER, default=[], help="more lerobot-rollout arguments")
-    args = parser.parse_args(argv)
-    check_page_arguments(parser, args, PAGE_SECTION, {"--checkpoint": args.checkpoint, "--output-dir": args.output_dir})
-    if args.from_results is not None:
-        section_from_results(
-            args.from_results, args.page, PAGE_SECTION, rollout_section, "scripts/rollout_rtc.py", argv
-        )
+    required = ("--checkpoint", "--output-dir")
+    args = parse_arguments(parser, argv, PAGE_SECTION, required, rollout_section, "scripts/rollout_rtc.py")
+    if args is None:
         return
     settings = RolloutSettings(
         checkpoint=args.checkpoint,

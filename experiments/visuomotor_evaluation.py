@@ -163,11 +163,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--image-size", type=int, help="the cameras' size in pixels (default: the environment's)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="one evaluation per seed and run")
     parser.add_argument("--episode-length", type=int, help="control steps (default: the environment's)")
-    pages.add_page_arguments(parser)
-    args = parser.parse_args(argv)
-    pages.check_page_arguments(parser, args, PAGE_SECTION, {"--run": args.run, "--output-dir": args.output_dir})
-    if args.from_results is not None:
-        pages.section_from_results(args.from_results, args.page, PAGE_SECTION, camera_section, SCRIPT, argv)
+    args = pages.parse_arguments(parser, argv, PAGE_SECTION, ("--run", "--output-dir"), camera_section, SCRIPT)
+    if args is None:
         return
     runs = [dict(zip(("name", "checkpoint", "shape", "variant"), run, strict=True)) for run in args.run]
     train_logs = dict(args.train_log)
