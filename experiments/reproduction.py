@@ -235,4 +235,4 @@ def main(argv: list[str] | None = None) -> None:
     report["uptime"] = loads
     result_file = args.output_dir / "results.json"
     pages.write_results(report, result_file, args.page, PAGE_SECTION, reproduction_section, SCRIPT, argv)
-    print(f"Wrote {result_file}, tables.md and the figures in {time.perf_counter() - start:.0f} s.")
+    print(f"Wrote tables.md and the figures beside it in {time.perf_counter() - start:.0f} s.")
