@@ -14,6 +14,7 @@ import pytest
 pytest.importorskip("metaworld", reason="MetaWorld is not installed (this package's `metaworld` extra)")
 
 from helpers.commands import BIN, run
+from helpers.measurements import assert_usage_errors, page_without_section
 from lerobot.utils.constants import ACTION, OBS_STATE, SUCCESS
 
 from experiments.metaworld import PAGE_SECTION, QUICK_BUDGET, sampling_settings
@@ -71,15 +72,12 @@ def test_benchmark_retime_refuses_tasks_without_a_finished_run(tmp_path, capsys)
 
 
 def test_benchmark_refuses_a_page_without_its_section_and_a_missing_output_dir_before_any_run(tmp_path, capsys):
-    page = tmp_path / "page.md"
-    page.write_text("# No markers\n")
-    for argv, message in [
+    page = page_without_section(tmp_path)
+    cases = [
         (["--output-dir", str(tmp_path / "bench"), "--page", str(page)], "--page: The page must hold the section"),
         (["--policies", "srfmp"], "--output-dir are required"),
-    ]:
-        with pytest.raises(SystemExit) as stop:
-            benchmark_main(argv)
-        assert stop.value.code == 2 and message in capsys.readouterr().err
+    ]
+    assert_usage_errors(benchmark_main, cases, capsys)
     assert not (tmp_path / "bench").exists()
 
 

@@ -5,7 +5,7 @@ import json
 import os
 
 import pytest
-from helpers.measurements import made_up_environment
+from helpers.measurements import assert_usage_errors, made_up_environment, page_without_section
 
 from experiments import async_inference, continuation, rollout_rtc
 from experiments.pages import check_section, replace_section, section_markers, write_section
@@ -150,17 +150,14 @@ def test_each_script_writes_its_section_from_a_result_file_without_running(modul
 
 @pytest.mark.parametrize("module", [rollout_rtc, async_inference])
 def test_the_arguments_are_refused_before_any_run(module, tmp_path, capsys):
-    page = tmp_path / "page.md"
-    page.write_text("# No markers\n")
-    for argv, message in [
+    page = page_without_section(tmp_path)
+    cases = [
         (["--checkpoint", "CKPT", "--output-dir", str(tmp_path), "--page", str(page)], "--page: The page must hold"),
         (["--output-dir", str(tmp_path)], "--checkpoint and --output-dir are required"),
         (["--from-results", str(page)], "--from-results writes a page: pass --page too"),
         (["--from-results", str(tmp_path / "none.json"), "--page", str(page)], "is not a file"),
-    ]:
-        with pytest.raises(SystemExit):
-            module.main(argv)
-        assert message in capsys.readouterr().err
+    ]
+    assert_usage_errors(module.main, cases, capsys)
     assert not (tmp_path / "runs").exists()
 
 

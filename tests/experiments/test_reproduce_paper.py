@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers.commands import run
-from helpers.measurements import made_up_environment
+from helpers.measurements import assert_usage_errors, made_up_environment, page_without_section
 
 from experiments import reproduction
 from experiments.definitions import (
@@ -155,15 +155,12 @@ def test_the_chosen_experiments_tables_are_written_into_a_page_from_a_result_fil
 
 
 def test_the_reproduction_refuses_its_page_arguments_before_any_run(tmp_path, capsys):
-    page = tmp_path / "page.md"
-    page.write_text("# No markers\n")
-    for argv, message in [
+    page = page_without_section(tmp_path)
+    cases = [
         (["--output-dir", str(tmp_path / "out"), "--page", str(page)], "--page: The page must hold"),
         (["--experiments", "poses"], "--output-dir are required"),
-    ]:
-        with pytest.raises(SystemExit):
-            reproduction.main(argv)
-        assert message in capsys.readouterr().err
+    ]
+    assert_usage_errors(reproduction.main, cases, capsys)
     assert not (tmp_path / "out").exists()
 
 
