@@ -213,7 +213,7 @@ def write_page(results: dict, page: Path) -> None:
     runs: dict[tuple[str, str], list[str]] = {}
     for dataset in results["datasets"].values():
         runs.setdefault((dataset["command"], dataset["date"]), []).append(dataset["label"])
-    commands = "; ".join(f"`{command}`, {date} ({', '.join(labels)})" for (command, date), labels in runs.items())
+    commands = "; ".join(f"`{command}`, {date} ({' / '.join(labels)})" for (command, date), labels in runs.items())
     machine = (
         f"Commands: {commands}. CPU: {cpu['model_name']} ({cpu['cpus']} CPUs, "
         f"avx512_bf16: {'yes' if cpu['avx512_bf16'] else 'no'}, amx: {'yes' if cpu['amx'] else 'no'}), shared "

@@ -68,7 +68,7 @@ def test_the_page_has_a_row_per_method_and_function_evaluations_says_where_it_wa
     page = tmp_path / "srfmp.md"
     write_page(results, page)
     text = page.read_text()
-    assert "`python scripts/compare_flows.py --steps 3`, 2026-01-01 00:00 UTC (S, S^2)" in text
+    assert "`python scripts/compare_flows.py --steps 3`, 2026-01-01 00:00 UTC (S, S^2)." in text
     assert results["cpu"]["model_name"] in text
     assert text.count("| S, S^2 | 3 | RFMP |") == text.count("| S, S^2 | 3 | DP (DDIM) |") == len(FUNCTION_EVALUATIONS)
     assert "| S, S^2 | 3 | SRFMP | 2 | 100 | 86 | 0.80 | 0.90 | 10 | 1.50 |" in text
