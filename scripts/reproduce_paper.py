@@ -6,6 +6,8 @@ policy; the pipeline is `experiments.reproduction`, the results are in docs/repr
     python scripts/reproduce_paper.py --output-dir outputs/paper_quick --quick   # a few minutes, tiny budgets
 
 A finished run keeps its `result.json` and is not redone, so an interrupted reproduction resumes where it stopped.
+`--page docs/poses.md` (with `--experiments poses`) also writes the tables into the page's measured section, and
+`--from-results OUTPUT_DIR/results.json --page docs/poses.md` writes it from an earlier run without running.
 The same command runs on a GPU machine with `--device cuda`.
 """
 
