@@ -64,7 +64,7 @@ class ContinuationSettings:
         jerk_weight: `smoothing_jerk_weight`, of the fitted motion's squared third differences.
         long_delay_past_steps: The most points the refit continues at delays longer than `past_steps`: every point
             it continues there is the old plan, planned before the last observation's effect, and a fit through more
-            of it followed the old plan's extrapolation and diverged (docs/smooth-motions.md).
+            of it followed the old plan's extrapolation and diverged (docs/smooth-motions.md as of commit f2accf4).
         covered_jerk_weight: The jerk weight at such a delay that covers the whole left-over (no row of the old plan
             beyond the rows executed during inference): with the penalty the fit diverged there, while left-over rows
             remain after the delay it keeps the switch smooth (`jerk_weight`).

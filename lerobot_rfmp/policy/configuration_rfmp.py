@@ -158,11 +158,11 @@ class RFMPConfig(PreTrainedConfig):
         horizon: Number of actions in a predicted chunk (T_a in the paper, 8 in its experiments). With the chunk
             continuation 16 measures better than 8 on the LASA positions, orientations and poses at the default
             temperature: smoother, closer to the demonstrations, and a longer left-over for real-time chunking
-            (docs/smooth-motions.md).
+            (docs/smooth-motions.md as of commit f2accf4).
         n_action_steps: Number of actions of each chunk executed before replanning (T_e in the paper, which uses
             half the horizon). 1 replans at every step: with the chunk continuation each new chunk goes on from the
             executed motion and blends toward the previous plan, so replanning more often corrects sooner without
-            the jumps it makes as sampled (docs/smooth-motions.md).
+            the jumps it makes as sampled (docs/smooth-motions.md; its horizon and cadence tables as of commit f2accf4).
         context_window: The context observation is drawn from the last `context_window` observations before the
             reference one (the gap is 1 to `context_window` steps). A window at least as long as the episodes is
             the paper's "full history".
