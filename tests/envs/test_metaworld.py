@@ -13,7 +13,7 @@ import pytest
 
 pytest.importorskip("metaworld", reason="MetaWorld is not installed (this package's `metaworld` extra)")
 
-from helpers.commands import BIN, run
+from helpers.commands import run
 from helpers.measurements import assert_usage_errors, page_without_section
 from lerobot.utils.constants import ACTION, OBS_STATE, SUCCESS
 
@@ -158,48 +158,10 @@ def test_env_renders_where_mujoco_can(monkeypatch):
 
 
 @pytest.mark.slow
-def test_record_train_eval_end_to_end(tmp_path):
-    """Real `lerobot-rfmp-record-metaworld`, `lerobot-train` and `lerobot-eval` runs on reach-v3, tiny budgets."""
-    root = tmp_path / "reach"
-    output = run(
-        BIN / "lerobot-rfmp-record-metaworld", "--task", TASK, "--episodes", "3", "--root", root, "--seed", "1"
-    )
-    assert "Recorded 3 successful episodes of reach-v3" in output and "dropped 0" in output
-    train_dir = tmp_path / "train"
-    run(
-        BIN / "lerobot-train",
-        f"--config_path={CONFIG}",
-        "--dataset.repo_id=local/metaworld_reach",
-        f"--dataset.root={root}",
-        f"--output_dir={train_dir}",
-        "--steps=10",
-        "--save_freq=10",
-        "--log_freq=10",
-        "--batch_size=2",
-        "--num_workers=0",
-    )
-    eval_dir = tmp_path / "eval"
-    run(
-        BIN / "lerobot-eval",
-        f"--policy.path={train_dir / 'checkpoints' / 'last' / 'pretrained_model'}",
-        "--env.type=metaworld_state",
-        f"--env.task={TASK}",
-        "--env.render_mode=null",
-        "--env.episode_length=30",
-        "--eval.n_episodes=2",
-        "--eval.batch_size=2",
-        "--eval.use_async_envs=false",
-        "--seed=100000",
-        f"--output_dir={eval_dir}",
-    )
-    info = json.loads((eval_dir / "eval_info.json").read_text())
-    assert info["overall"]["n_episodes"] == 2 and len(info["per_task"][0]["metrics"]["successes"]) == 2
-
-
-@pytest.mark.slow
 def test_quick_benchmark_trains_srfmp_and_evaluates_it_at_one_step_and_the_configs(tmp_path):
-    """`--policies srfmp` on reach-v3, tiny budgets: records, trains RFMP's config with `flow_type=srfmp`, evaluates
-    with `lerobot-eval` at one function evaluation and at the config's steps, times both, writes the page section;
+    """The one record -> train -> eval run of MetaWorld: `--policies srfmp` on reach-v3, tiny budgets, records with
+    `lerobot-rfmp-record-metaworld`, trains RFMP's config with `flow_type=srfmp` by `lerobot-train`, evaluates with
+    `lerobot-eval` at one function evaluation and at the config's steps, times both, writes the page section;
     `--from-results` writes it again from `results.json`."""
     page = tmp_path / "metaworld.md"
     marker = f"<!-- {PAGE_SECTION}: begin (written by scripts/benchmark_metaworld.py --page) -->"
@@ -208,6 +170,7 @@ def test_quick_benchmark_trains_srfmp_and_evaluates_it_at_one_step_and_the_confi
     command = [sys.executable, BENCHMARK, "--output-dir", output_dir, "--tasks", TASK, "--policies", "srfmp"]
     output = run(*command, "--quick", "--page", page, timeout=1200)
     config_steps = json.loads(CONFIG.read_text())["policy"]["ode_steps"]
+    assert "$ lerobot-rfmp-record-metaworld --task reach-v3" in output
     assert output.count("$ lerobot-train") == 1 and "--policy.flow_type=srfmp" in output
     assert output.count("$ lerobot-eval") == 2 and f"--policy.ode_steps={config_steps}" in output
     assert "--policy.ode_solver=euler --policy.ode_steps=1" in output
