@@ -327,9 +327,10 @@ RFMP replans as under real-time chunking: each call continues the left-over of a
 {CONTINUED_LEFT_OVER_START} on) with an inference delay of {CONTINUED_DELAY}, so the blend and the refit of the
 chunk continuation are in every replan. Rows:
 
-- `compiled`: the sampler with `compiled_sampler=true`: each solve is one compiled function
-  (`policy/compiled_sampler.py`, numba), equal to the sampler's chunks to float32 rounding; the rest of the replan
-  (the checks, the observation embedding, the chunk continuation) is the sampler's.
+- `compiled`: the sampler with `compiled_sampler=true` (`policy/compiled_sampler.py`, numba): the observation
+  vector's response with the solve, the base sample's points, the chunk continuation and the point checks of the
+  state, the left-over and the chunk are compiled functions, equal to the sampler's to float32 rounding; the rest
+  of the replan (the context draw, the random draws, the bookkeeping) is the sampler's.
 - `sampler`: RFMP's default inference path (`ode_solvers.sample_flow` on the folded field and the action space's
   `ChunkGeometry`), with the config's defaults (16 actions, Euler 10) or, for MetaWorld (39-D state, 4-D action),
   the chunking and solver of `configs/rfmp_metaworld.json`.
