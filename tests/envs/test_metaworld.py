@@ -158,7 +158,7 @@ def test_env_renders_where_mujoco_can(monkeypatch):
 
 
 @pytest.mark.slow
-def test_quick_benchmark_trains_srfmp_and_evaluates_it_at_one_step_and_the_configs(tmp_path):
+def test_quick_benchmark_trains_srfmp_and_evaluates_it_at_one_step_and_the_configs(tmp_path, capsys):
     """The one record -> train -> eval run of MetaWorld: `--policies srfmp` on reach-v3, tiny budgets, records with
     `lerobot-rfmp-record-metaworld`, trains RFMP's config with `flow_type=srfmp` by `lerobot-train`, evaluates with
     `lerobot-eval` at one function evaluation and at the config's steps, times both, writes the page section;
@@ -196,8 +196,11 @@ def test_quick_benchmark_trains_srfmp_and_evaluates_it_at_one_step_and_the_confi
     )
     assert "Mean success: SRFMP (euler" in section and "--policies srfmp --quick --page" in section
 
-    # A second call finds the task finished and trains nothing; --from-results only writes the page.
-    assert "$ lerobot-" not in run(*command, "--quick", timeout=600)
+    # A second call (in this process: nothing to start) finds the task finished and trains nothing; --from-results
+    # only writes the page.
+    capsys.readouterr()
+    benchmark_main([str(part) for part in command[2:]] + ["--quick"])
+    assert "$ lerobot-" not in capsys.readouterr().out
     page.write_text(f"{marker}\n<!-- {PAGE_SECTION}: end -->\n")
     benchmark_main(["--from-results", str(output_dir / "results.json"), "--page", str(page)])
     assert f"| {TASK} | SRFMP | euler, 1 step |" in page.read_text()
