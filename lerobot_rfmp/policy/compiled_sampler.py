@@ -177,14 +177,12 @@ def base_points_compiled(distribution: ManifoldBaseDistribution, eps: torch.Tens
 def _base_distribution_arrays(distribution: ManifoldBaseDistribution, temperature: float) -> tuple:
     """The scale of every column, the sphere blocks of one point and whether they are uniform, for the kernel."""
     scales = np.empty(distribution.dim)
-    blocks = []
     for factor in distribution.factors:
-        sigma = distribution.sphere_sigma if factor.is_sphere else distribution.euclidean_sigma
-        scales[factor.part] = temperature * sigma
-        if factor.is_sphere:
-            blocks.append(np.arange(distribution.dim)[factor.part])
-    starts = np.cumsum([0, *(len(block) for block in blocks)]).astype(np.int64)
-    columns = np.concatenate(blocks).astype(np.int64) if blocks else np.zeros(0, dtype=np.int64)
+        scales[factor.part] = temperature * (
+            distribution.sphere_sigma if factor.is_sphere else distribution.euclidean_sigma
+        )
+    spheres = tuple(factor.part for factor in distribution.factors if factor.is_sphere)
+    columns, starts = _blocks(spheres, 1, distribution.dim)
     return scales, columns, starts, distribution.sphere_distribution == "uniform"
 
 
@@ -192,24 +190,18 @@ def manifold_error(points: torch.Tensor, geometry: ChunkGeometry) -> float:
     """How far points (..., D) (on the CPU, float32) are from the manifold, as one compiled function
     (`compiled_kernels.point_error`): infinite where an entry is not finite, else the largest distance of a sphere
     factor's norm from 1."""
-    compiled_kernels = _kernels()
-
     dim = points.shape[-1]
-    return compiled_kernels.point_error(_array(points.reshape(-1, dim)), *_sphere_blocks(geometry, (1, dim)))
+    return _kernels().point_error(_array(points.reshape(-1, dim)), *_sphere_blocks(geometry, (1, dim)))
 
 
 def largest_difference(a: torch.Tensor, b: torch.Tensor) -> float:
     """max |a - b| of two CPU float32 tensors (B, L, D) of one shape, NaN where either holds NaN."""
-    compiled_kernels = _kernels()
-
-    return compiled_kernels.largest_difference(_array(a), _array(b))
+    return _kernels().largest_difference(_array(a), _array(b))
 
 
 def rows_up_to_last_nonzero(x: torch.Tensor) -> int:
     """The rows of x (B, L, D) (on the CPU, float32) up to the last one with a nonzero entry in some batch row."""
-    compiled_kernels = _kernels()
-
-    return compiled_kernels.rows_up_to_last_nonzero(_array(x))
+    return _kernels().rows_up_to_last_nonzero(_array(x))
 
 
 def _array(tensor: torch.Tensor) -> np.ndarray:
@@ -250,18 +242,22 @@ def _float64_array(values: tuple[float, ...]) -> np.ndarray:
 
 @functools.cache
 def _kernels():
-    """The compiled functions' module: numba is imported on first use only (an import statement costs a
-    microsecond at every call)."""
+    """The compiled functions' module: numba is imported on first use only, and a cached lookup costs less than an
+    import statement at every call."""
     from lerobot_rfmp.policy import compiled_kernels
 
     return compiled_kernels
 
 
-@functools.cache  # one per action space and chunk shape
 def _sphere_blocks(geometry: ChunkGeometry, chunk_shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """The flattened columns of every sphere block (one sphere factor of one chunk row) and where each starts."""
-    horizon, dim = chunk_shape
-    blocks = [np.arange(dim)[part] + row * dim for row in range(horizon) for part in geometry.sphere_parts]
+    return _blocks(geometry.sphere_parts, *chunk_shape)
+
+
+@functools.cache  # one per action space and chunk shape
+def _blocks(parts: tuple[slice, ...], horizon: int, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """The flattened columns of the blocks `parts` of every row of a (horizon, dim) chunk and where each starts."""
+    blocks = [np.arange(dim)[part] + row * dim for row in range(horizon) for part in parts]
     starts = np.cumsum([0, *(len(block) for block in blocks)])
     columns = np.concatenate(blocks) if blocks else np.zeros(0, dtype=np.int64)
     return columns.astype(np.int64), starts.astype(np.int64)

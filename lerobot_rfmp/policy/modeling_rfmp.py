@@ -361,8 +361,8 @@ class RFMPPolicy(PreTrainedPolicy):
         self.config_changes.check()
         reference, context, gap = self.history.draw_context()
         noise = self.base_sample.for_chunk(noise, reference)
-        # Under mixed precision only the image encoder runs in the lower precision, never the solve (entering a
-        # context costs microseconds: only where autocast is on).
+        # Under mixed precision only the image encoder runs in the lower precision, never the solve (the context
+        # is entered only where autocast is on: entering it costs more than the check).
         device = reference.device.type
         without_autocast = torch.autocast(device, enabled=False) if torch.is_autocast_enabled(device) else nullcontext()
         with without_autocast:
